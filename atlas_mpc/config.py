@@ -1,0 +1,328 @@
+"""Immutable, validated configuration.
+
+Every configuration object is a frozen dataclass, validated on construction, with
+SI units inside (radians, kg, m, N, N·m, s). Variants are made with
+:func:`dataclasses.replace`, which re-runs the validation. TOML files are read by
+:func:`load_config`; unknown tables or keys are refused, and every error names the
+file, the field and the value.
+
+TOML layout (every table and key optional, defaults from DESIGN.md §6)::
+
+    [platform]
+    sphere_radius = 1.45        # [m]
+    alpha_deg = 40.0            # drive-axis elevation [deg], converted at once
+    beta_deg = [0, 120, 240]    # wheel azimuths [deg]
+    inertia = [520, 560, 500]   # principal [kg·m²], or a 3×3 nested list
+
+Angles are given in degrees only in TOML (``alpha_deg``, ``beta_deg``); the
+dataclasses hold radians (``alpha``, ``beta``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from atlas_mpc.errors import ConfigError
+
+GRAVITY = 9.80665  # [m/s²] standard gravity; g_G = [0, 0, -GRAVITY]
+
+#: Largest condition number accepted for the drive-axis and contact-normal matrices.
+MAX_GEOMETRY_CONDITION = 50.0
+
+
+def _finite_positive(name: str, value: float, *, allow_zero: bool = False) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ConfigError("must be a number", field=name, value=value) from None
+    if not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
+        need = "non-negative" if allow_zero else "positive"
+        raise ConfigError(f"must be finite and {need}", field=name, value=value)
+    return v
+
+
+def _vector3(name: str, value: Any) -> tuple[float, float, float]:
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ConfigError("must be three numbers", field=name, value=value) from None
+    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+        raise ConfigError("must be three finite numbers", field=name, value=value)
+    return (float(arr[0]), float(arr[1]), float(arr[2]))
+
+
+def _inertia(name: str, value: Any) -> tuple[tuple[float, ...], ...]:
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ConfigError(
+            "must be 3 principal moments or a 3x3 matrix", field=name, value=value
+        ) from None
+    if arr.shape == (3,):
+        arr = np.diag(arr)
+    if arr.shape != (3, 3) or not np.all(np.isfinite(arr)):
+        raise ConfigError(
+            "must be 3 principal moments or a 3x3 matrix of finite numbers", field=name, value=value
+        )
+    if not np.allclose(arr, arr.T, rtol=1e-9, atol=1e-9):
+        raise ConfigError("inertia tensor must be symmetric", field=name, value=arr.tolist())
+    if np.min(np.linalg.eigvalsh(arr)) <= 0:
+        raise ConfigError(
+            "inertia tensor must be positive-definite", field=name, value=arr.tolist()
+        )
+    return tuple(tuple(float(x) for x in row) for row in arr)
+
+
+@dataclass(frozen=True)
+class PlatformParams:
+    """Physical parameters of the Atlas sphere, wheels and motors (DESIGN.md §6).
+
+    Attributes
+    ----------
+    sphere_radius : float
+        ‖R‖, sphere radius [m].
+    wheel_radius : float
+        r_z, omni-wheel radius [m].
+    alpha : float
+        Drive-axis elevation above the horizontal [rad].
+    beta : tuple of 3 float
+        Wheel azimuths β_k [rad], measured as in eq 1–2 (wheel 1 on +X).
+    mass : float
+        Mass of shell, cockpit and occupant [kg].
+    inertia : 3×3 tuple
+        Body-frame inertia tensor I_B about the sphere centre [kg·m²].
+    friction_coefficient : float
+        μ, wheel–sphere friction coefficient [-].
+    torque_max : float
+        Motor torque limit |τ_k| [N·m].
+    wheel_speed_max : float
+        Wheel speed limit |ω_k| [rad/s].
+    normal_force_min : float
+        N_min, smallest admissible normal force at a contact [N].
+    preload : float
+        Downward hold-down force on the sphere [N] (0: gravity only).
+    head_offset : tuple of 3 float
+        r_h, occupant's head relative to the sphere centre, body frame B [m].
+    """
+
+    sphere_radius: float = 1.45
+    wheel_radius: float = 0.15
+    alpha: float = math.radians(40.0)
+    beta: tuple[float, float, float] = (0.0, math.radians(120.0), math.radians(240.0))
+    mass: float = 600.0
+    inertia: tuple[tuple[float, ...], ...] = (
+        (520.0, 0.0, 0.0),
+        (0.0, 560.0, 0.0),
+        (0.0, 0.0, 500.0),
+    )
+    friction_coefficient: float = 0.5
+    torque_max: float = 200.0
+    wheel_speed_max: float = 40.0
+    normal_force_min: float = 200.0
+    preload: float = 0.0
+    head_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        f = "platform."
+        set_ = object.__setattr__
+        for name in (
+            "sphere_radius",
+            "wheel_radius",
+            "mass",
+            "friction_coefficient",
+            "torque_max",
+            "wheel_speed_max",
+        ):
+            set_(self, name, _finite_positive(f + name, getattr(self, name)))
+        for name in ("normal_force_min", "preload"):
+            set_(self, name, _finite_positive(f + name, getattr(self, name), allow_zero=True))
+        try:
+            alpha = float(self.alpha)
+        except (TypeError, ValueError):
+            raise ConfigError("must be a number", field=f + "alpha", value=self.alpha) from None
+        if not (0.0 < alpha < math.pi / 2):
+            raise ConfigError(
+                "drive-axis elevation must lie strictly between 0° and 90°",
+                field=f + "alpha_deg",
+                value=math.degrees(alpha),
+            )
+        set_(self, "alpha", alpha)
+        set_(self, "beta", _vector3(f + "beta", self.beta))
+        set_(self, "inertia", _inertia(f + "inertia", self.inertia))
+        set_(self, "head_offset", _vector3(f + "head_offset", self.head_offset))
+        if self.wheel_radius >= self.sphere_radius:
+            raise ConfigError(
+                "wheel radius must be smaller than the sphere radius",
+                field=f + "wheel_radius",
+                value=self.wheel_radius,
+            )
+        self._check_geometry()
+
+    def _check_geometry(self) -> None:
+        ca_, sa = math.cos(self.alpha), math.sin(self.alpha)
+        b = np.asarray(self.beta)
+        drive_axes = np.array([np.cos(b) * ca_, -np.sin(b) * ca_, np.full(3, sa)])
+        normals = np.array([-np.cos(b) * sa, np.sin(b) * sa, np.full(3, ca_)])
+        for what, mat in (("drive axes", drive_axes), ("contact normals", normals)):
+            cond = np.linalg.cond(mat)
+            if not np.isfinite(cond) or cond > MAX_GEOMETRY_CONDITION:
+                raise ConfigError(
+                    f"wheel geometry makes the {what} singular or badly conditioned "
+                    f"(condition number {cond:.3g} > {MAX_GEOMETRY_CONDITION:g}); "
+                    "azimuths must be distinct and well spread, 0° < alpha < 90°",
+                    field="platform.beta_deg",
+                    value=[round(math.degrees(x), 6) for x in b],
+                )
+        static_normal = (self.mass * GRAVITY + self.preload) / (3.0 * ca_)
+        if static_normal < self.normal_force_min:
+            raise ConfigError(
+                f"static normal force {static_normal:.1f} N is below the minimum normal force",
+                field="platform.normal_force_min",
+                value=self.normal_force_min,
+            )
+
+    # Derived, as NumPy arrays -------------------------------------------------
+    @property
+    def inertia_matrix(self) -> np.ndarray:
+        """I_B as a 3×3 array [kg·m²]."""
+        return np.array(self.inertia, dtype=float)
+
+    @property
+    def head_offset_B(self) -> np.ndarray:
+        """r_h in B [m]."""
+        return np.array(self.head_offset, dtype=float)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Parameters under the DESIGN.md §6 names, SI units (angles in radians)."""
+        return {
+            "sphere_radius": self.sphere_radius,
+            "wheel_radius": self.wheel_radius,
+            "alpha": self.alpha,
+            "beta": list(self.beta),
+            "mass": self.mass,
+            "inertia": [list(r) for r in self.inertia],
+            "friction_coefficient": self.friction_coefficient,
+            "torque_max": self.torque_max,
+            "wheel_speed_max": self.wheel_speed_max,
+            "normal_force_min": self.normal_force_min,
+            "preload": self.preload,
+            "head_offset": list(self.head_offset),
+        }
+
+
+# ---------------------------------------------------------------------------
+# TOML loading
+# ---------------------------------------------------------------------------
+
+#: TOML keys given in degrees, mapped to the radian field they set.
+_DEGREE_KEYS = {"platform": {"alpha_deg": ("alpha", False), "beta_deg": ("beta", True)}}
+
+
+def section_from_table(
+    cls: type,
+    table: Mapping[str, Any],
+    section: str,
+    degree_keys: Mapping[str, tuple[str, bool]] | None = None,
+) -> Any:
+    """Build the frozen dataclass ``cls`` from one TOML table.
+
+    Unknown keys are refused; ``degree_keys`` maps a ``*_deg`` key to the radian
+    field it sets (and whether it is a sequence).
+    """
+    if not isinstance(table, Mapping):
+        raise ConfigError("must be a table", field=section, value=table)
+    degree_keys = degree_keys or {}
+    names = {f.name for f in dataclasses.fields(cls) if f.init}
+    radian_fields = {target for target, _ in degree_keys.values()}
+    kwargs: dict[str, Any] = {}
+    for key, value in table.items():
+        if key in degree_keys:
+            target, is_seq = degree_keys[key]
+            try:
+                kwargs[target] = (
+                    [math.radians(float(v)) for v in value]
+                    if is_seq
+                    else math.radians(float(value))
+                )
+            except (TypeError, ValueError):
+                raise ConfigError(
+                    "must be numeric degrees", field=f"{section}.{key}", value=value
+                ) from None
+        elif key in names and key not in radian_fields:
+            kwargs[key] = value
+        else:
+            allowed = sorted((names - radian_fields) | set(degree_keys))
+            raise ConfigError(
+                f"unknown key; allowed keys: {', '.join(allowed)}",
+                field=f"{section}.{key}",
+                value=value,
+            )
+    try:
+        return cls(**kwargs)
+    except TypeError as exc:  # wrong types reaching the constructor
+        raise ConfigError(str(exc), field=section) from None
+
+
+@dataclass(frozen=True)
+class Config:
+    """The whole configuration of a run: one frozen object per TOML table."""
+
+    platform: PlatformParams = field(default_factory=PlatformParams)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-data form (SI units) for ``run.json``."""
+        return {"platform": self.platform.to_dict()}
+
+
+#: TOML table name → (dataclass, degree-keys) of every known section.
+_SECTIONS: dict[str, tuple[type, Mapping[str, tuple[str, bool]]]] = {
+    "platform": (PlatformParams, _DEGREE_KEYS["platform"]),
+}
+
+
+def config_from_dict(data: Mapping[str, Any], *, file: str | None = None, base: Any = None) -> Any:
+    """Build a :class:`Config` (or ``type(base)``) from parsed TOML data."""
+    base = base if base is not None else Config()
+    known = {f.name for f in dataclasses.fields(base)}
+    changes: dict[str, Any] = {}
+    try:
+        for name, table in data.items():
+            if name not in known or name not in _SECTIONS:
+                raise ConfigError(
+                    f"unknown table; allowed tables: {', '.join(sorted(known))}", field=name
+                )
+            cls, deg = _SECTIONS[name]
+            changes[name] = section_from_table(cls, table, name, deg)
+    except ConfigError as exc:
+        raise exc.with_file(file) if file else exc from None
+    return dataclasses.replace(base, **changes)
+
+
+def load_config(path: str | Path | None, base: Any = None) -> Any:
+    """Read a TOML configuration file; ``None`` gives the defaults.
+
+    Raises
+    ------
+    ConfigError
+        The file is missing, is not valid TOML, or holds an unknown or invalid key.
+    """
+    if path is None:
+        return base if base is not None else Config()
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"cannot read configuration file: {exc.strerror}", file=str(p)) from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"invalid TOML: {exc}", file=str(p)) from None
+    return config_from_dict(data, file=str(p), base=base)

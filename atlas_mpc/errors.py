@@ -1,0 +1,97 @@
+"""Exception hierarchy of atlas_mpc.
+
+Every error carries the context a user needs to fix the input: the file, the line,
+the field and the offending value, or the solver's statistics.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+
+class AtlasMpcError(Exception):
+    """Base class of every error raised on purpose by atlas_mpc."""
+
+
+class ConfigError(AtlasMpcError, ValueError):
+    """A configuration value or file is invalid.
+
+    Parameters
+    ----------
+    message
+        What is wrong and what is allowed.
+    field
+        Dotted name of the offending field (``platform.mass``), if any.
+    value
+        The offending value, if any.
+    file
+        Path of the configuration file, if the value came from one.
+    """
+
+    def __init__(
+        self, message: str, *, field: str | None = None, value: Any = None, file: str | None = None
+    ) -> None:
+        self.message = message
+        self.field = field
+        self.value = value
+        self.file = file
+        super().__init__(str(self))
+
+    def with_file(self, file: str) -> ConfigError:
+        """Return a copy of this error that also names ``file``."""
+        return ConfigError(self.message, field=self.field, value=self.value, file=file)
+
+    def __str__(self) -> str:
+        parts = []
+        if self.file:
+            parts.append(f"{self.file}")
+        if self.field:
+            parts.append(f"field '{self.field}'")
+        prefix = ": ".join(parts)
+        value = f" (got {self.value!r})" if self.value is not None else ""
+        return f"{prefix}: {self.message}{value}" if prefix else f"{self.message}{value}"
+
+
+class ProfileError(AtlasMpcError, ValueError):
+    """A cueing profile file is invalid; names the file, line and column."""
+
+    def __init__(
+        self,
+        message: str,
+        *,
+        file: str | None = None,
+        line: int | None = None,
+        column: str | None = None,
+    ) -> None:
+        self.message = message
+        self.file = file
+        self.line = line
+        self.column = column
+        super().__init__(str(self))
+
+    def __str__(self) -> str:
+        where = self.file or "<profile>"
+        if self.line is not None:
+            where += f", line {self.line}"
+        if self.column is not None:
+            where += f", column '{self.column}'"
+        return f"{where}: {self.message}"
+
+
+@dataclass
+class SolverStats:
+    """Statistics of one failed solve, kept on :class:`SolverFailure`."""
+
+    status: str
+    iterations: int = 0
+    wall_time_s: float = 0.0
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+class SolverFailure(AtlasMpcError, RuntimeError):
+    """A solver did not return a usable solution."""
+
+    def __init__(self, message: str, stats: SolverStats | None = None) -> None:
+        self.stats = stats
+        super().__init__(message if stats is None else f"{message} (status: {stats.status})")

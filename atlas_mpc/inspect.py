@@ -1,0 +1,94 @@
+"""Platform inspection: parameters and derived quantities as plain data or text."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from atlas_mpc.config import Config
+from atlas_mpc.platform import AtlasPlatform
+
+
+def platform_summary(config: Config) -> dict[str, Any]:
+    """Parameters (DESIGN.md §6 names, SI) and derived quantities as JSON-ready data."""
+    model = AtlasPlatform(config.platform)
+    g = model.geometry
+    p = config.platform
+    N = model.static_normal_forces()
+    return {
+        "platform": p.to_dict(),
+        "jacobian_superposition": g.jacobian_superposition.tolist(),
+        "jacobian_exact": g.jacobian_exact.tolist(),
+        "wheel_speed_map": g.wheel_speed_map.tolist(),
+        "drive_axes": g.drive_axes.T.tolist(),
+        "contact_vectors": g.contact_vectors.T.tolist(),
+        "rolling_directions": g.rolling_directions.T.tolist(),
+        "superposition_error": (g.jacobian_superposition @ g.wheel_speed_map).tolist(),
+        "static_normal_forces": N.tolist(),
+        "static_skid_torque_limit": (p.friction_coefficient * p.wheel_radius * N).tolist(),
+        "max_sphere_rate_per_axis": _max_rates(model),
+    }
+
+
+def _max_rates(model: AtlasPlatform) -> list[float]:
+    """Largest body rate about X, Y, Z [rad/s] allowed by the wheel-speed limit (upright)."""
+    K = np.linalg.inv(model.J)
+    wmax = model.params.wheel_speed_max
+    return [float(wmax / np.max(np.abs(K[:, i]))) for i in range(3)]
+
+
+def format_summary(summary: dict[str, Any]) -> str:
+    """Human-readable rendering of :func:`platform_summary`."""
+    p = summary["platform"]
+    lines = ["Atlas platform", "=============="]
+    rows = [
+        ("sphere_radius", f"{p['sphere_radius']:.4g} m"),
+        ("wheel_radius", f"{p['wheel_radius']:.4g} m"),
+        ("alpha", f"{math.degrees(p['alpha']):.3f} deg"),
+        ("beta", ", ".join(f"{math.degrees(b):.1f}" for b in p["beta"]) + " deg"),
+        ("mass", f"{p['mass']:.4g} kg"),
+        ("inertia", str(p["inertia"]) + " kg·m²"),
+        ("friction_coefficient", f"{p['friction_coefficient']:.3g}"),
+        ("torque_max", f"{p['torque_max']:.4g} N·m"),
+        ("wheel_speed_max", f"{p['wheel_speed_max']:.4g} rad/s"),
+        ("normal_force_min", f"{p['normal_force_min']:.4g} N"),
+        ("preload", f"{p['preload']:.4g} N"),
+        ("head_offset", str(p["head_offset"]) + " m (B)"),
+    ]
+    w = max(len(k) for k, _ in rows)
+    lines += [f"  {k:<{w}}  {v}" for k, v in rows]
+
+    def mat(name: str, m: list[list[float]], unit: str) -> None:
+        lines.append(f"\n{name} [{unit}]")
+        lines.extend("  [" + "  ".join(f"{x:+9.5f}" for x in row) + " ]" for row in m)
+
+    mat("Drive axes x_k (rows, G)", summary["drive_axes"], "-")
+    mat(
+        "Superposition Jacobian J_sup, Ω_G = J ω (eq 10)",
+        summary["jacobian_superposition"],
+        "rad/s per rad/s",
+    )
+    mat("Exact Jacobian J_exact = K⁻¹", summary["jacobian_exact"], "rad/s per rad/s")
+    mat("Wheel-speed map K, ω = K Ω_G", summary["wheel_speed_map"], "rad/s per rad/s")
+    mat(
+        "J_sup K = A Aᵀ (identity when superposition is exact)", summary["superposition_error"], "-"
+    )
+    lines.append("\nAt rest (upright, gantry still)")
+    lines.append(
+        "  normal forces N_k      "
+        + ", ".join(f"{x:.1f}" for x in summary["static_normal_forces"])
+        + " N"
+    )
+    lines.append(
+        "  skid limit μ r_z N_k   "
+        + ", ".join(f"{x:.1f}" for x in summary["static_skid_torque_limit"])
+        + " N·m"
+    )
+    lines.append(
+        "  max body rate X, Y, Z  "
+        + ", ".join(f"{math.degrees(x):.0f}" for x in summary["max_sphere_rate_per_axis"])
+        + " deg/s"
+    )
+    return "\n".join(lines)

@@ -1,0 +1,86 @@
+"""Contact forces and the limits they impose (DESIGN.md §4).
+
+Traction on the sphere at contact k is ``F_k y_k`` with ``F_k = −τ_k / r_z``
+(massless wheels). Normal forces ``N_k`` act along ``n_k = −R_k/‖R‖``. The force
+balance of the sphere,
+
+    Σ N_k n_k + Σ F_k y_k + m g_G + P_G = m a_c,
+
+with ``P_G = [0, 0, −preload]`` and ``a_c`` the acceleration of the sphere centre
+(gantry), is a 3×3 linear system in ``N``, affine in ``τ`` and ``a_c``:
+
+    N = Nmat⁻¹ (m a_c − m g_G − P_G + Y τ / r_z).
+
+Limits: skid ``|τ_k| ≤ μ r_z N_k``; contact ``N_k ≥ N_min``; motor ``|τ_k| ≤ τ_max``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from atlas_mpc import _backend as B
+from atlas_mpc.config import GRAVITY, PlatformParams
+from atlas_mpc.platform.kinematics import WheelGeometry
+
+
+def traction_forces(wheel_radius: float, tau: Any) -> Any:
+    """``F_k = −τ_k / r_z`` [N], traction on the sphere along ``y_k``."""
+    return -tau / wheel_radius
+
+
+def normal_force_map(
+    p: PlatformParams, g: WheelGeometry
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Affine map of the force balance: ``N = N0 + G_tau τ + G_acc a_c``.
+
+    Returns
+    -------
+    N0 : (3,) ndarray
+        Normal forces at rest with zero torque [N].
+    G_tau : (3, 3) ndarray
+        ∂N/∂τ [N/(N·m)].
+    G_acc : (3, 3) ndarray
+        ∂N/∂a_c [N/(m/s²)], ``a_c`` in G.
+    """
+    Ninv = np.linalg.inv(g.normals)
+    rhs0 = np.array([0.0, 0.0, p.mass * GRAVITY + p.preload])  # −m g_G − P_G
+    return Ninv @ rhs0, Ninv @ g.rolling_directions / p.wheel_radius, Ninv * p.mass
+
+
+def normal_forces(p: PlatformParams, g: WheelGeometry, tau: Any, accel_centre_G: Any = None) -> Any:
+    """Normal forces ``N_k`` [N] from the force balance, for torques ``τ`` [N·m].
+
+    ``accel_centre_G`` is the sphere centre's acceleration in G [m/s²] (zero: gantry
+    still).
+    """
+    N0, G_tau, G_acc = normal_force_map(p, g)
+    N = B.mtimes(G_tau, tau) + B.const_like(N0, tau)
+    if accel_centre_G is not None:
+        N = N + B.mtimes(G_acc, accel_centre_G)
+    return N
+
+
+def skid_torque_limits(p: PlatformParams, normal: Any) -> Any:
+    """Largest transmissible torque per wheel ``μ r_z N_k`` [N·m]."""
+    return p.friction_coefficient * p.wheel_radius * normal
+
+
+def skid_utilisation(p: PlatformParams, tau: Any, normal: Any) -> np.ndarray:
+    """``|τ_k| / (μ r_z N_k)`` per wheel (NumPy); ≥ 1 means the wheel skids.
+
+    A non-positive normal force (lost contact) gives ``inf`` for a non-zero torque.
+    """
+    tau = np.abs(np.asarray(tau, dtype=float))
+    limit = skid_torque_limits(p, np.asarray(normal, dtype=float))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = np.where(
+            limit > 0, tau / np.where(limit > 0, limit, 1.0), np.where(tau > 0, np.inf, 0.0)
+        )
+    return u
+
+
+def static_normal_forces(p: PlatformParams, g: WheelGeometry) -> np.ndarray:
+    """``N_k`` at rest, upright, zero torque, gantry still [N]; ``(m g + P)/(3 cos α)``."""
+    return normal_forces(p, g, np.zeros(3))

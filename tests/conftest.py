@@ -1,0 +1,38 @@
+"""Shared fixtures and tolerances."""
+
+from __future__ import annotations
+
+import os
+
+import matplotlib
+import numpy as np
+import pytest
+
+matplotlib.use("Agg")
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+from atlas_mpc.config import PlatformParams
+from atlas_mpc.platform import AtlasPlatform
+
+#: Tolerance for identities that hold to rounding error.
+EXACT_TOL = 1e-10
+
+
+@pytest.fixture
+def params() -> PlatformParams:
+    return PlatformParams()
+
+
+@pytest.fixture
+def model(params: PlatformParams) -> AtlasPlatform:
+    return AtlasPlatform(params)
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    return np.random.default_rng(20261214)
+
+
+def random_quaternion(rng: np.random.Generator) -> np.ndarray:
+    q = rng.normal(size=4)
+    return q / np.linalg.norm(q)

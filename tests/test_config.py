@@ -1,0 +1,101 @@
+"""Configuration: defaults, TOML loading, and every documented refusal."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import pytest
+
+from atlas_mpc.config import Config, PlatformParams, load_config
+from atlas_mpc.errors import ConfigError
+
+
+def test_defaults_match_design(params):
+    """The defaults are DESIGN.md §6's table, in SI units."""
+    assert params.sphere_radius == 1.45 and params.wheel_radius == 0.15
+    assert params.alpha == pytest.approx(math.radians(40))
+    assert params.beta == pytest.approx((0.0, math.radians(120), math.radians(240)))
+    assert params.mass == 600 and params.inertia[1][1] == 560
+    assert (params.friction_coefficient, params.torque_max, params.wheel_speed_max) == (
+        0.5,
+        200,
+        40,
+    )
+    assert (params.normal_force_min, params.preload, params.head_offset) == (200, 0, (0, 0, 0))
+
+
+def test_frozen(params):
+    """Configuration objects are immutable; variants go through dataclasses.replace."""
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        params.mass = 1.0  # type: ignore[misc]
+    assert dataclasses.replace(params, mass=700.0).mass == 700.0
+
+
+def test_toml_loading_converts_degrees(tmp_path):
+    """alpha_deg/beta_deg are read in degrees and held in radians; inertia may be 3 numbers."""
+    f = tmp_path / "c.toml"
+    f.write_text(
+        "[platform]\nalpha_deg = 35\nbeta_deg = [10, 130, 250]\n"
+        "inertia = [500, 510, 520]\nmass = 650\n"
+    )
+    cfg = load_config(f)
+    assert isinstance(cfg, Config)
+    assert cfg.platform.alpha == pytest.approx(math.radians(35))
+    assert cfg.platform.beta[1] == pytest.approx(math.radians(130))
+    assert cfg.platform.inertia[2][2] == 520 and cfg.platform.mass == 650
+
+
+BAD = [
+    ("mas = 3", "platform.mas", "unknown key"),
+    ("alpha = 0.5", "platform.alpha", "unknown key"),  # radians are not accepted in TOML
+    ("mass = 0", "platform.mass", "positive"),
+    ("mass = -600", "platform.mass", "positive"),
+    ("sphere_radius = 0", "platform.sphere_radius", "positive"),
+    ("wheel_radius = -0.1", "platform.wheel_radius", "positive"),
+    ("friction_coefficient = 0", "platform.friction_coefficient", "positive"),
+    ("torque_max = 0", "platform.torque_max", "positive"),
+    ("wheel_speed_max = -1", "platform.wheel_speed_max", "positive"),
+    ("normal_force_min = -1", "platform.normal_force_min", "non-negative"),
+    ("mass = nan", "platform.mass", "finite"),
+    ("mass = 'heavy'", "platform.mass", "number"),
+    ("inertia = [[520, 1, 0], [0, 560, 0], [0, 0, 500]]", "platform.inertia", "symmetric"),
+    ("inertia = [520, -560, 500]", "platform.inertia", "positive-definite"),
+    ("inertia = [1, 2]", "platform.inertia", "3x3"),
+    ("alpha_deg = 0", "platform.alpha_deg", "between"),
+    ("alpha_deg = 90", "platform.alpha_deg", "between"),
+    ("beta_deg = [0, 0, 240]", "platform.beta_deg", "singular"),
+    ("beta_deg = [0, 1, 2]", "platform.beta_deg", "badly conditioned"),
+    ("normal_force_min = 5000", "platform.normal_force_min", "static normal force"),
+]
+
+
+@pytest.mark.parametrize(("line", "field", "message"), BAD)
+def test_bad_configuration_is_refused(tmp_path, line, field, message):
+    """Each bad value raises ConfigError naming the file, the field and the value."""
+    f = tmp_path / "bad.toml"
+    f.write_text(f"[platform]\n{line}\n")
+    with pytest.raises(ConfigError) as exc:
+        load_config(f)
+    assert exc.value.field == field
+    assert message in str(exc.value)
+    assert str(f) in str(exc.value)
+
+
+def test_unknown_table_and_bad_toml(tmp_path):
+    """Unknown tables and malformed TOML are refused with the file named."""
+    f = tmp_path / "bad.toml"
+    f.write_text("[platfrom]\nmass = 600\n")
+    with pytest.raises(ConfigError, match="unknown table"):
+        load_config(f)
+    f.write_text("[platform\n")
+    with pytest.raises(ConfigError, match="invalid TOML"):
+        load_config(f)
+    with pytest.raises(ConfigError, match="cannot read"):
+        load_config(tmp_path / "missing.toml")
+
+
+def test_constructor_validates_too():
+    """Direct construction is validated as well as TOML input."""
+    with pytest.raises(ConfigError, match="wheel radius"):
+        PlatformParams(wheel_radius=2.0)
