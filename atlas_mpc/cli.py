@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from collections.abc import Sequence
 
 from atlas_mpc import __version__
@@ -20,6 +21,63 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
     return 0
 
 
+class ProgressBar:
+    """A one-line progress bar on stderr, drawn only on a terminal."""
+
+    def __init__(self, label: str, stream=None) -> None:
+        self.label = label
+        self.stream = stream or sys.stderr
+        self.enabled = self.stream.isatty()
+        self._t0 = time.perf_counter()
+        self._last = -1.0
+
+    def __call__(self, done: int, total: int) -> None:
+        if not self.enabled:
+            return
+        now = time.perf_counter()
+        if done < total and now - self._last < 0.1:
+            return
+        self._last = now
+        frac = done / max(total, 1)
+        el = now - self._t0
+        eta = el / frac - el if frac > 0 else 0.0
+        bar = "#" * int(30 * frac)
+        self.stream.write(
+            f"\r{self.label} [{bar:<30}] {done}/{total} {el:5.1f}s elapsed, ETA {eta:5.1f}s"
+        )
+        if done >= total:
+            self.stream.write("\n")
+        self.stream.flush()
+
+
+def _cmd_cue(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from atlas_mpc.config import load_config
+    from atlas_mpc.jobs import cue
+    from atlas_mpc.report.summary import format_run_summary
+
+    config = load_config(args.config)
+    if args.solver is not None:
+        config = dataclasses.replace(
+            config, solver=dataclasses.replace(config.solver, name=args.solver)
+        )
+    if args.preview is not None:
+        config = dataclasses.replace(
+            config, mpc=dataclasses.replace(config.mpc, preview=args.preview)
+        )
+    run = cue(
+        args.profile,
+        frame=args.frame,
+        config=config,
+        controller=args.controller,
+        out_dir=args.out,
+        progress=ProgressBar(f"cue {args.controller}"),
+    )
+    print(format_run_summary(run))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``atlas-mpc`` argument parser."""
     parser = argparse.ArgumentParser(
@@ -32,6 +90,30 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", metavar="FILE", help="TOML configuration file")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_cmd_inspect)
+
+    p = sub.add_parser("cue", help="turn a vehicle profile into wheel torque commands")
+    p.add_argument("profile", nargs="?", help="profile CSV (default: a bundled braking profile)")
+    p.add_argument(
+        "--frame",
+        choices=["flu", "frd"],
+        default="flu",
+        help="axes of the profile file (frd: y and z negated on reading)",
+    )
+    p.add_argument("--config", metavar="FILE", help="TOML configuration file")
+    p.add_argument("--controller", choices=["mpc"], default="mpc")
+    p.add_argument("--solver", help="solver preset (default from the configuration: ipopt)")
+    p.add_argument(
+        "--preview",
+        choices=["oracle", "hold"],
+        help="reference preview over the horizon (default from the configuration)",
+    )
+    p.add_argument(
+        "--out",
+        metavar="DIR",
+        default="runs/latest",
+        help="output run directory (default: runs/latest)",
+    )
+    p.set_defaults(func=_cmd_cue)
     return parser
 
 

@@ -21,6 +21,7 @@ dataclasses hold radians (``alpha``, ``beta``).
 from __future__ import annotations
 
 import dataclasses
+import enum
 import math
 import tomllib
 from collections.abc import Mapping
@@ -271,20 +272,198 @@ def section_from_table(
         raise ConfigError(str(exc), field=section) from None
 
 
+class Preview(enum.StrEnum):
+    """How the controller sees the reference over its horizon."""
+
+    ORACLE = "oracle"  # the profile's future (offline generation)
+    HOLD = "hold"  # the current reference held constant (what a real-time system knows)
+
+
+@dataclass(frozen=True)
+class PerceptionParams:
+    """Vestibular models and perception thresholds (DESIGN.md §5).
+
+    Semicircular canals ``ω̂/ω = K_c τ_a τ_l s² / ((1 + τ_l s)(1 + τ_a s))``; otoliths
+    ``f̂/f = K_o (1 + τ_n s) / ((1 + τ_1 s)(1 + τ_2 s))``, per axis.
+    """
+
+    canal_gain: float = 1.0  # K_c [-]
+    canal_tau_long: float = 5.73  # τ_l [s]
+    canal_tau_adapt: float = 80.0  # τ_a [s]
+    otolith_gain: float = 0.4  # K_o [-]
+    otolith_tau_lead: float = 10.0  # τ_n [s]
+    otolith_tau_1: float = 5.0  # [s]
+    otolith_tau_2: float = 0.016  # [s]
+    tilt_rate_threshold: float = math.radians(3.0)  # [rad/s]
+    score_specific_force: float = 0.17  # E normaliser [m/s²]
+    score_angular_velocity: float = 0.0524  # E normaliser [rad/s]
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            object.__setattr__(
+                self, f.name, _finite_positive(f"perception.{f.name}", getattr(self, f.name))
+            )
+
+
+@dataclass(frozen=True)
+class MpcParams:
+    """Receding-horizon controller settings.
+
+    Weights multiply squared errors in SI units: ``weight_specific_force`` [1/(m/s²)²] on
+    the perceived specific-force error, ``weight_angular_velocity`` [1/(rad/s)²] on the
+    perceived angular-velocity error, ``weight_torque`` [1/(N·m)²], ``weight_torque_rate``
+    [1/(N·m/s)²], ``weight_tilt_rate`` [1/(rad/s)²] on the false roll/pitch rate beyond
+    the tilt-rate threshold (soft constraint), ``weight_rate_tracking`` [1/(rad/s)²] on the
+    raw body-rate error ``Ω_B − ω_ref`` (a washout term: without it a sustained false
+    rotation that the canals have adapted to costs nothing, and the sphere may keep
+    spinning after a manoeuvre).
+    """
+
+    dt: float = 0.05  # shooting interval = control period [s]
+    horizon_steps: int = 40  # N
+    preview: Preview = Preview.ORACLE
+    kinematics: str = "exact"
+    weight_specific_force: float = 1.0 / 0.17**2
+    weight_angular_velocity: float = 1.0 / 0.0524**2
+    weight_torque: float = 1e-6
+    weight_torque_rate: float = 1e-6
+    weight_tilt_rate: float = 1.0e3
+    weight_rate_tracking: float = 5.0
+    rk4_substeps: int = 1
+    constraint_margin: float = 0.02  # fraction kept below the skid and torque limits [-]
+
+    def __post_init__(self) -> None:
+        p = "mpc."
+        object.__setattr__(self, "dt", _finite_positive(p + "dt", self.dt))
+        for name in ("horizon_steps", "rk4_substeps"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ConfigError("must be a positive integer", field=p + name, value=v)
+        if self.dt > 0.5:
+            raise ConfigError("shooting interval longer than 0.5 s", field=p + "dt", value=self.dt)
+        try:
+            object.__setattr__(self, "preview", Preview(self.preview))
+        except ValueError:
+            raise ConfigError(
+                "must be 'oracle' or 'hold'", field=p + "preview", value=self.preview
+            ) from None
+        if self.kinematics not in ("exact", "superposition"):
+            raise ConfigError(
+                "must be 'exact' or 'superposition'", field=p + "kinematics", value=self.kinematics
+            )
+        for name in (
+            "weight_specific_force",
+            "weight_angular_velocity",
+            "weight_torque",
+            "weight_torque_rate",
+            "weight_tilt_rate",
+            "weight_rate_tracking",
+        ):
+            object.__setattr__(
+                self, name, _finite_positive(p + name, getattr(self, name), allow_zero=True)
+            )
+        m = _finite_positive(p + "constraint_margin", self.constraint_margin, allow_zero=True)
+        if m >= 0.5:
+            raise ConfigError("must be below 0.5", field=p + "constraint_margin", value=m)
+        object.__setattr__(self, "constraint_margin", m)
+
+    @property
+    def horizon(self) -> float:
+        """Prediction horizon [s]."""
+        return self.dt * self.horizon_steps
+
+
+SOLVERS = ("ipopt",)
+
+
+@dataclass(frozen=True)
+class SolverParams:
+    """Numerical solver settings of the MPC."""
+
+    name: str = "ipopt"
+    max_iter: int = 100
+    tol: float = 1e-6
+    print_level: int = 0
+    linear_solver: str = "mumps"
+
+    def __post_init__(self) -> None:
+        if self.name not in SOLVERS:
+            raise ConfigError(
+                f"unknown solver; available: {', '.join(SOLVERS)}",
+                field="solver.name",
+                value=self.name,
+            )
+        if (
+            isinstance(self.max_iter, bool)
+            or not isinstance(self.max_iter, int)
+            or self.max_iter < 1
+        ):
+            raise ConfigError(
+                "must be a positive integer", field="solver.max_iter", value=self.max_iter
+            )
+        object.__setattr__(self, "tol", _finite_positive("solver.tol", self.tol))
+
+
+@dataclass(frozen=True)
+class SimulationParams:
+    """Closed-loop plant settings: integrator tolerances and model mismatch.
+
+    The plant uses the nominal platform scaled by the ``*_scale`` factors (1: no
+    mismatch) and always the exact kinematics.
+    """
+
+    mass_scale: float = 1.0
+    inertia_scale: float = 1.0
+    friction_scale: float = 1.0
+    rtol: float = 1e-8
+    atol: float = 1e-10
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            object.__setattr__(
+                self, f.name, _finite_positive(f"simulation.{f.name}", getattr(self, f.name))
+            )
+
+
 @dataclass(frozen=True)
 class Config:
     """The whole configuration of a run: one frozen object per TOML table."""
 
     platform: PlatformParams = field(default_factory=PlatformParams)
+    perception: PerceptionParams = field(default_factory=PerceptionParams)
+    mpc: MpcParams = field(default_factory=MpcParams)
+    solver: SolverParams = field(default_factory=SolverParams)
+    simulation: SimulationParams = field(default_factory=SimulationParams)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> Config:
+        """Inverse of :meth:`to_dict` (SI units, radians), e.g. from a ``run.json``."""
+        sections = {f.name: f.type for f in dataclasses.fields(cls)}
+        kwargs = {}
+        for name, values in data.items():
+            if name not in sections:
+                raise ConfigError("unknown section", field=name)
+            kwargs[name] = _SECTIONS[name][0](**values)
+        return cls(**kwargs)
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain-data form (SI units) for ``run.json``."""
-        return {"platform": self.platform.to_dict()}
+        """Plain-data form (SI units, radians) for ``run.json``."""
+        out: dict[str, Any] = {"platform": self.platform.to_dict()}
+        for name in ("perception", "mpc", "solver", "simulation"):
+            out[name] = {
+                k: (str(v) if isinstance(v, enum.Enum) else v)
+                for k, v in dataclasses.asdict(getattr(self, name)).items()
+            }
+        return out
 
 
 #: TOML table name → (dataclass, degree-keys) of every known section.
 _SECTIONS: dict[str, tuple[type, Mapping[str, tuple[str, bool]]]] = {
     "platform": (PlatformParams, _DEGREE_KEYS["platform"]),
+    "perception": (PerceptionParams, {"tilt_rate_threshold_deg": ("tilt_rate_threshold", False)}),
+    "mpc": (MpcParams, {}),
+    "solver": (SolverParams, {}),
+    "simulation": (SimulationParams, {}),
 }
 
 

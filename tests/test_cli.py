@@ -51,3 +51,50 @@ def test_inspect_text_and_bad_config(tmp_path):
     )
     assert r.returncode != 0
     assert "platform.mass" in r.stderr and str(bad) in r.stderr and r.stdout == ""
+
+
+def test_cue_writes_run_and_bad_profile_writes_nothing(tmp_path, capsys):
+    """`cue` writes commands.csv, trajectory.csv and run.json on one time grid and prints
+    E; a bad profile exits non-zero, names the line, and leaves no output directory."""
+    from helpers import roll_step_profile
+
+    from atlas_mpc.profilegen.writer import write_profile_csv
+
+    prof = roll_step_profile(duration=1.2, rate=0.5)
+    path = write_profile_csv(
+        tmp_path / "p.csv", prof.t, prof.f_ref, prof.omega_ref, {"source": "synthetic"}
+    )
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("[mpc]\nhorizon_steps = 8\n")
+    out = tmp_path / "run"
+    assert main(["cue", str(path), "--config", str(cfg), "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "score E" in text and "peak skid utilisation" in text and "p99" in text
+    cmd = np.loadtxt(out / "commands.csv", delimiter=",", skiprows=1)
+    traj = np.loadtxt(out / "trajectory.csv", delimiter=",", skiprows=1)
+    np.testing.assert_array_equal(cmd[:, 0], traj[:, 0])
+    run = json.loads((out / "run.json").read_text())
+    assert run["profile"]["sha256"] and run["config"]["platform"]["alpha"] > 0
+    assert "E" in run["metrics"]["score"]
+
+    bad = tmp_path / "bad.csv"
+    bad.write_text(path.read_text().replace("9.80665", "oops", 1))
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "atlas_mpc.cli",
+            "cue",
+            str(bad),
+            "--config",
+            str(cfg),
+            "--out",
+            str(tmp_path / "badrun"),
+        ],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert r.returncode != 0 and "line" in r.stderr and "column 'fz'" in r.stderr
+    assert not (tmp_path / "badrun").exists()
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".badrun")]

@@ -84,3 +84,31 @@ def skid_utilisation(p: PlatformParams, tau: Any, normal: Any) -> np.ndarray:
 def static_normal_forces(p: PlatformParams, g: WheelGeometry) -> np.ndarray:
     """``N_k`` at rest, upright, zero torque, gantry still [N]; ``(m g + P)/(3 cos α)``."""
     return normal_forces(p, g, np.zeros(3))
+
+
+def feasible_torque_scale(
+    p: PlatformParams, g: WheelGeometry, tau: Any, margin: float = 0.0
+) -> float:
+    """Largest ``s ∈ [0, 1]`` such that ``s τ`` meets every torque limit (NumPy).
+
+    Limits, each scaled by ``1 − margin``: motor ``|τ_i| ≤ τ_max``, skid
+    ``|τ_i| ≤ μ r_z N_i(τ)``; and contact ``N_i(τ) ≥ N_min``. All are affine in ``s``
+    (``N(sτ) = N0 + s G τ``), and ``s = 0`` (zero torque) is feasible by construction
+    of :class:`~atlas_mpc.config.PlatformParams`, so the bound is exact.
+    """
+    tau = np.asarray(tau, dtype=float)
+    N0, G_tau, _ = normal_force_map(p, g)
+    dN = G_tau @ tau
+    k = 1.0 - margin
+    mu_r = p.friction_coefficient * p.wheel_radius
+    s = 1.0
+    a = np.abs(tau)
+    for i in range(3):
+        if a[i] > 0:
+            s = min(s, k * p.torque_max / a[i])
+        coef = a[i] - k * mu_r * dN[i]  # s coef ≤ k μ r N0_i
+        if coef > 0:
+            s = min(s, k * mu_r * N0[i] / coef)
+        if dN[i] < 0:  # N0 + s dN ≥ N_min
+            s = min(s, (N0[i] - p.normal_force_min) / -dN[i])
+    return float(max(0.0, min(1.0, s)))

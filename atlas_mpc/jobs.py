@@ -1,0 +1,87 @@
+"""The main jobs as library functions (the CLI only parses arguments and calls these)."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from atlas_mpc.config import Config
+from atlas_mpc.metrics import RunMetrics, run_metrics
+from atlas_mpc.profiles import Frame, Profile, default_profile_path, load_profile
+from atlas_mpc.runs import read_run, write_run
+from atlas_mpc.simulation import SimulationResult, simulate
+
+CONTROLLERS = ("mpc",)
+
+
+@dataclass(frozen=True)
+class CueRun:
+    """A finished cueing run."""
+
+    result: SimulationResult
+    metrics: RunMetrics
+    profile: Profile
+    config: Config
+    out_dir: Path | None
+
+
+def make_controller(name: str, config: Config, profile: Profile):
+    """Controller ``name`` for a profile on the control grid."""
+    if name == "mpc":
+        from atlas_mpc.controllers.mpc import MpcController
+
+        return MpcController(config, profile)
+    raise ValueError(f"unknown controller {name!r}; available: {', '.join(CONTROLLERS)}")
+
+
+def load_reference(
+    profile_path: str | Path | None, frame: Frame | str, config: Config
+) -> tuple[Profile, Profile]:
+    """The profile as read and resampled to the control period (at least one horizon)."""
+    path = Path(profile_path) if profile_path is not None else default_profile_path()
+    raw = load_profile(path, frame, min_duration=config.mpc.horizon)
+    return raw, raw.resample(config.mpc.dt)
+
+
+def cue(
+    profile_path: str | Path | None = None,
+    *,
+    frame: Frame | str = Frame.FLU,
+    config: Config | None = None,
+    controller: str = "mpc",
+    out_dir: str | Path | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> CueRun:
+    """Run one controller in closed loop on a profile; write the run directory if asked.
+
+    Nothing is written unless the whole run succeeds (the directory appears at once).
+    """
+    config = config or Config()
+    raw, profile = load_reference(profile_path, frame, config)
+    ctrl = make_controller(controller, config, profile)
+    result = simulate(config, profile, ctrl, progress=progress)
+    metrics = run_metrics(result, config)
+    out = None
+    if out_dir is not None:
+        out = write_run(out_dir, result, config, raw, metrics)
+    return CueRun(result=result, metrics=metrics, profile=profile, config=config, out_dir=out)
+
+
+def replay(run_dir: str | Path) -> tuple[SimulationResult, dict]:
+    """Replay a run's ``commands.csv`` through the plant configured by its ``run.json``;
+    returns the result and the recorded trajectory columns, for comparison."""
+    files = read_run(run_dir)
+    config = Config.from_dict(files.run["config"])
+    t = files.commands[:, 0]
+    profile = Profile(
+        t=t,
+        f_ref=np.column_stack([files.trajectory[f"ref_f{a}"] for a in "xyz"]),
+        omega_ref=np.column_stack([files.trajectory[f"ref_w{a}"] for a in "xyz"]),
+    )
+    dt = float(files.run["dt"])
+    cfg = dataclasses.replace(config, mpc=dataclasses.replace(config.mpc, dt=dt))
+    return simulate(cfg, profile, None, commands=files.commands[:, 1:4]), files.trajectory

@@ -1,0 +1,146 @@
+"""Per-run numbers: the headline cueing score E, RMSEs, correlations, limits, timing.
+
+The score ``E`` (DESIGN.md §5) is computed here and only here:
+
+    E = RMSE(f̂ − f̂_ref) / 0.17 m/s² + RMSE(ω̂ − ω̂_ref) / 0.0524 rad/s,
+
+each RMSE of the vector error over the run (``sqrt(mean_t ‖e(t)‖²)``), ``^`` the
+vestibular-model outputs, both filters started at the steady state of their own
+initial input. Lower is better.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from atlas_mpc.config import Config, PerceptionParams
+from atlas_mpc.perception import VestibularModel
+from atlas_mpc.platform.contact import skid_utilisation
+from atlas_mpc.simulation import VIOLATION_TOL, SimulationResult, plant_params
+
+AXES = ("x", "y", "z")
+
+
+def _rmse_vector(e: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.sum(e**2, axis=1))))
+
+
+def _pearson(a: np.ndarray, b: np.ndarray) -> float | None:
+    """Pearson correlation, ``None`` where either signal is constant."""
+    sa, sb = np.std(a), np.std(b)
+    if sa < 1e-12 or sb < 1e-12:
+        return None
+    return float(np.mean((a - a.mean()) * (b - b.mean())) / (sa * sb))
+
+
+@dataclass(frozen=True)
+class CueingScore:
+    """Perceived-motion error of a platform against a vehicle reference."""
+
+    E: float
+    rmse_specific_force: float  # [m/s²], vector
+    rmse_angular_velocity: float  # [rad/s], vector
+    rmse_specific_force_axes: tuple[float, float, float]
+    rmse_angular_velocity_axes: tuple[float, float, float]
+    corr_specific_force_axes: tuple[float | None, float | None, float | None]
+    corr_angular_velocity_axes: tuple[float | None, float | None, float | None]
+
+
+def perceived_signals(
+    f: np.ndarray, omega: np.ndarray, dt: float, perception: PerceptionParams
+) -> tuple[np.ndarray, np.ndarray]:
+    """Vestibular outputs (f̂, ω̂), each (n, 3), for signals sampled at ``dt`` [s]."""
+    vest = VestibularModel.build(perception, dt)
+    y = vest.simulate(np.hstack([f, omega]))
+    return y[:, 0:3], y[:, 3:6]
+
+
+def cueing_score(
+    f_platform: np.ndarray,
+    omega_platform: np.ndarray,
+    f_ref: np.ndarray,
+    omega_ref: np.ndarray,
+    dt: float,
+    perception: PerceptionParams,
+) -> CueingScore:
+    """The headline metric E with per-axis RMSE and Pearson correlation (perceived)."""
+    fp, wp = perceived_signals(f_platform, omega_platform, dt, perception)
+    fr, wr = perceived_signals(f_ref, omega_ref, dt, perception)
+    ef, ew = fp - fr, wp - wr
+    rf, rw = _rmse_vector(ef), _rmse_vector(ew)
+    return CueingScore(
+        E=rf / perception.score_specific_force + rw / perception.score_angular_velocity,
+        rmse_specific_force=rf,
+        rmse_angular_velocity=rw,
+        rmse_specific_force_axes=tuple(float(np.sqrt(np.mean(ef[:, i] ** 2))) for i in range(3)),
+        rmse_angular_velocity_axes=tuple(float(np.sqrt(np.mean(ew[:, i] ** 2))) for i in range(3)),
+        corr_specific_force_axes=tuple(_pearson(fp[:, i], fr[:, i]) for i in range(3)),
+        corr_angular_velocity_axes=tuple(_pearson(wp[:, i], wr[:, i]) for i in range(3)),
+    )
+
+
+@dataclass(frozen=True)
+class RunMetrics:
+    """Summary numbers of one closed-loop run."""
+
+    score: CueingScore
+    peak_torque: float  # max |τ_cmd| [N·m]
+    peak_skid_utilisation: float  # max |τ_cmd| / (μ r_z N) with the plant's μ and N
+    skid_events: int  # wheel-steps where the plant's wheels skidded
+    torque_saturations: int  # wheel-steps with |τ_cmd| > τ_max
+    contact_violations: int  # wheel-steps with N < N_min
+    wheel_speed_violations: int  # wheel-steps with |ω| > ω_max
+    limited_commands: int  # steps whose command the controller scaled into the limits
+    fallbacks: int  # steps that used the fallback plan
+    solver_failures: int
+    step_time_ms_p50: float
+    step_time_ms_p99: float
+    step_time_ms_max: float
+    n_steps: int
+
+    @property
+    def violations(self) -> int:
+        """All plant-side limit violations."""
+        return (
+            self.skid_events
+            + self.torque_saturations
+            + self.contact_violations
+            + self.wheel_speed_violations
+        )
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["violations"] = self.violations
+        return d
+
+
+def run_metrics(result: SimulationResult, config: Config) -> RunMetrics:
+    """Compute :class:`RunMetrics` for a closed-loop result."""
+    p = plant_params(config)
+    score = cueing_score(
+        result.f_B, result.omega_B, result.f_ref, result.omega_ref, result.dt, config.perception
+    )
+    util = np.array(
+        [skid_utilisation(p, result.tau_cmd[k], result.normal[k]) for k in range(result.n_steps)]
+    )
+    st = result.step_time_ms
+    return RunMetrics(
+        score=score,
+        peak_torque=float(np.max(np.abs(result.tau_cmd))),
+        peak_skid_utilisation=float(np.max(util)),
+        skid_events=int(np.sum(result.skidding)),
+        torque_saturations=int(np.sum(result.saturated)),
+        contact_violations=int(np.sum(result.normal < p.normal_force_min * (1 - VIOLATION_TOL))),
+        wheel_speed_violations=int(
+            np.sum(np.abs(result.wheel_speeds) > p.wheel_speed_max * (1 + VIOLATION_TOL))
+        ),
+        limited_commands=int(np.sum(result.limited)),
+        fallbacks=int(np.sum(result.fallback)),
+        solver_failures=int(np.sum(~result.success)),
+        step_time_ms_p50=float(np.percentile(st, 50)),
+        step_time_ms_p99=float(np.percentile(st, 99)),
+        step_time_ms_max=float(np.max(st)),
+        n_steps=result.n_steps,
+    )

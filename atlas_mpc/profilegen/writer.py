@@ -1,0 +1,47 @@
+"""Write a cueing profile CSV (DESIGN.md §7) with ``#`` metadata lines, atomically."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+
+
+def write_profile_csv(
+    path: str | Path,
+    t: np.ndarray,
+    f_flu: np.ndarray,
+    omega_flu: np.ndarray,
+    metadata: Mapping[str, str],
+    extra: Mapping[str, np.ndarray] | None = None,
+) -> Path:
+    """Write ``t, fx, fy, fz, wx, wy, wz`` (+ ``extra`` columns), FLU axes, SI units."""
+    path = Path(path)
+    cols = {
+        "t": t,
+        "fx": f_flu[:, 0],
+        "fy": f_flu[:, 1],
+        "fz": f_flu[:, 2],
+        "wx": omega_flu[:, 0],
+        "wy": omega_flu[:, 1],
+        "wz": omega_flu[:, 2],
+    }
+    cols.update(extra or {})
+    meta = {
+        "frame": "flu",
+        "units": "t [s], f [m/s^2], w [rad/s], dw [rad/s^2], angles [rad]",
+        **metadata,
+    }
+    lines = [f"# {k}: {v}" for k, v in meta.items()]
+    lines.append(",".join(cols))
+    data = np.column_stack(list(cols.values()))
+    lines.extend(",".join(f"{x:.9g}" for x in row) for row in data)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    with os.fdopen(fd, "w", encoding="utf-8") as fh:
+        fh.write("\n".join(lines) + "\n")
+    os.replace(tmp, path)
+    return path

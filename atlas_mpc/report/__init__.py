@@ -1,0 +1,1 @@
+"""Reports: text summaries and (matplotlib) figures of runs; never computes metrics."""

@@ -1,0 +1,42 @@
+"""Short text summary of a cueing run, as printed by ``atlas-mpc cue``."""
+
+from __future__ import annotations
+
+from typing import Any
+
+
+def _corr(c: Any) -> str:
+    return "  n/a" if c is None else f"{c:+.2f}"
+
+
+def format_run_summary(run: Any) -> str:
+    """Readable summary of a :class:`atlas_mpc.jobs.CueRun`."""
+    m = run.metrics
+    s = m.score
+    lines = [
+        f"profile     {run.profile.path}  ({run.profile.duration:.2f} s, {m.n_steps} steps)",
+        f"controller  {run.result.controller}  (solver {run.config.solver.name}, "
+        f"preview {run.config.mpc.preview})",
+        f"score E     {s.E:.3f}   (RMSE f̂ {s.rmse_specific_force:.3f} m/s², "
+        f"ω̂ {s.rmse_angular_velocity:.4f} rad/s)",
+        "            axis      RMSE f̂ [m/s²]  corr    RMSE ω̂ [rad/s]  corr",
+    ]
+    for i, a in enumerate("xyz"):
+        lines.append(
+            f"            {a}         {s.rmse_specific_force_axes[i]:10.3f}  "
+            f"{_corr(s.corr_specific_force_axes[i])}  "
+            f"{s.rmse_angular_velocity_axes[i]:12.4f}  "
+            f"{_corr(s.corr_angular_velocity_axes[i])}"
+        )
+    lines += [
+        f"limits      peak skid utilisation {m.peak_skid_utilisation:.3f}, peak torque "
+        f"{m.peak_torque:.1f} N·m, plant violations {m.violations} (skid {m.skid_events}, "
+        f"torque {m.torque_saturations}, contact {m.contact_violations}, wheel speed "
+        f"{m.wheel_speed_violations})",
+        f"solver      step time p50 {m.step_time_ms_p50:.1f} ms, p99 {m.step_time_ms_p99:.1f} "
+        f"ms, max {m.step_time_ms_max:.1f} ms; fallbacks {m.fallbacks}, "
+        f"failures {m.solver_failures}, limited commands {m.limited_commands}",
+    ]
+    if run.out_dir is not None:
+        lines.append(f"written     {run.out_dir}/ (commands.csv, trajectory.csv, run.json)")
+    return "\n".join(lines)

@@ -1,0 +1,50 @@
+"""The headline score E and run metrics against hand-computed values."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from atlas_mpc.config import PerceptionParams
+from atlas_mpc.metrics import cueing_score, perceived_signals
+
+
+def test_identical_signals_score_zero():
+    """A platform that reproduces the vehicle exactly scores E = 0, correlation 1."""
+    rng = np.random.default_rng(1)
+    f = rng.normal(size=(300, 3)) + [0, 0, 9.81]
+    w = rng.normal(size=(300, 3)) * 0.1
+    s = cueing_score(f, w, f, w, 0.05, PerceptionParams())
+    assert s.E == 0.0
+    assert all(c == pytest.approx(1.0) for c in s.corr_specific_force_axes)
+
+
+def test_score_is_threshold_normalised_rmse():
+    """E = RMSE_f/0.17 + RMSE_ω/0.0524 with RMSE of the perceived vector error; checked
+    against the perceived signals computed separately."""
+    rng = np.random.default_rng(2)
+    n, dt, p = 400, 0.05, PerceptionParams()
+    f_ref = np.column_stack([np.sin(np.arange(n) * 0.05), np.zeros(n), np.full(n, 9.81)])
+    w_ref = np.column_stack([np.zeros(n), 0.2 * np.cos(np.arange(n) * 0.1), np.zeros(n)])
+    f_pl = f_ref + rng.normal(scale=0.3, size=(n, 3))
+    w_pl = w_ref + rng.normal(scale=0.05, size=(n, 3))
+    s = cueing_score(f_pl, w_pl, f_ref, w_ref, dt, p)
+    fp, wp = perceived_signals(f_pl, w_pl, dt, p)
+    fr, wr = perceived_signals(f_ref, w_ref, dt, p)
+    rf = np.sqrt(np.mean(np.sum((fp - fr) ** 2, axis=1)))
+    rw = np.sqrt(np.mean(np.sum((wp - wr) ** 2, axis=1)))
+    assert s.E == pytest.approx(rf / 0.17 + rw / 0.0524, rel=1e-12)
+    assert s.rmse_specific_force_axes[2] == pytest.approx(np.sqrt(np.mean((fp - fr)[:, 2] ** 2)))
+    assert s.corr_angular_velocity_axes[0] is None or abs(s.corr_angular_velocity_axes[0]) < 1
+
+
+def test_constant_offset_in_steady_state():
+    """A constant specific-force offset δ (both started at steady state) is perceived as
+    0.4 δ forever, so RMSE_f = 0.4 |δ| exactly."""
+    n = 100
+    f_ref = np.tile([0.0, 0.0, 9.81], (n, 1))
+    s = cueing_score(
+        f_ref + [0.5, 0, 0], np.zeros((n, 3)), f_ref, np.zeros((n, 3)), 0.05, PerceptionParams()
+    )
+    assert s.rmse_specific_force == pytest.approx(0.2, rel=1e-9)
+    assert s.E == pytest.approx(0.2 / 0.17, rel=1e-9)

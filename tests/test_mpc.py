@@ -1,0 +1,191 @@
+"""MPC: LQ cross-check, constraints, preview, fallback, replay."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from helpers import fast_config, roll_step_profile
+
+from atlas_mpc.config import SolverParams
+from atlas_mpc.controllers.mpc import MpcController
+from atlas_mpc.jobs import cue, replay
+from atlas_mpc.metrics import run_metrics
+from atlas_mpc.ocp import NX, SL_TPREV, SL_V, build_problem, rest_state
+from atlas_mpc.platform.contact import feasible_torque_scale
+from atlas_mpc.profilegen.synthetic import car_braking
+from atlas_mpc.profiles import Profile
+from atlas_mpc.simulation import Plant, simulate
+from atlas_mpc.solvers import NlpSolver, SolveResult
+
+#: First-move agreement between the NLP and the independent least-squares LQ solution.
+LQ_TOL = 1e-6
+#: Replay of commands.csv must reproduce trajectory.csv to this absolute tolerance.
+REPLAY_TOL = 1e-9
+
+
+def test_unconstrained_linearised_mpc_equals_finite_horizon_lq():
+    """Without inequalities and on the model linearised about rest, the NLP's first torque
+    equals the finite-horizon LQ optimum, solved independently as a linear least-squares
+    problem over the stacked input sequence."""
+    cfg = dataclasses.replace(fast_config(8), solver=SolverParams(tol=1e-12, max_iter=50))
+    pr = build_problem(cfg, constrained=False, linearised_about_rest=True)
+    N, mpc = pr.horizon_steps, cfg.mpc
+    st = pr.stage
+    rng = np.random.default_rng(7)
+    x0 = rest_state(st)
+    x0[1:4] += [0.01, -0.02, 0.005]
+    x0[4:7] += [0.02, -0.01, 0.03]
+    x0[SL_V] += rng.normal(scale=0.01, size=12)
+    x0[SL_TPREV] = [5.0, -3.0, 2.0]
+    y_ref = np.tile(np.asarray(st.Y(rest_state(st), np.zeros(3))).ravel(), (N + 1, 1))
+    y_ref += rng.normal(scale=0.05, size=y_ref.shape)
+    w_ref = rng.normal(scale=0.02, size=(N + 1, 3))
+
+    def residual(U: np.ndarray) -> np.ndarray:
+        x, r = x0.copy(), []
+        for k in range(N + 1):
+            tau = U[k] if k < N else np.zeros(3)
+            e = np.asarray(st.Y(x, tau)).ravel() - y_ref[k]
+            r += [
+                np.sqrt(mpc.weight_specific_force) * e[:3],
+                np.sqrt(mpc.weight_angular_velocity) * e[3:],
+                np.sqrt(mpc.weight_rate_tracking) * (x[4:7] - w_ref[k]),
+            ]
+            if k < N:
+                r += [
+                    np.sqrt(mpc.weight_torque) * tau,
+                    np.sqrt(mpc.weight_torque_rate) * (tau - x[SL_TPREV]) / mpc.dt,
+                ]
+                x = np.asarray(st.F(x, tau)).ravel()
+        return np.concatenate(r)
+
+    r0 = residual(np.zeros((N, 3)))
+    M = np.column_stack([residual(np.eye(3 * N)[i].reshape(N, 3)) - r0 for i in range(3 * N)])
+    U_lq = np.linalg.lstsq(M, -r0, rcond=None)[0].reshape(N, 3)
+
+    res = NlpSolver(pr, cfg.solver).solve(
+        pr.pack_parameters(x0, y_ref, w_ref), pr.initial_guess(x0)
+    )
+    assert res.success
+    _, taus = pr.unpack(res.w)
+    assert np.max(np.abs(U_lq[0])) > 1.0  # a non-trivial move
+    np.testing.assert_allclose(taus[0], U_lq[0], rtol=LQ_TOL, atol=LQ_TOL * 10)
+    np.testing.assert_allclose(taus, U_lq, rtol=1e-5, atol=1e-4)
+
+
+def test_problem_is_inspectable():
+    """The NLP is data: stage-by-stage variable order and named constraint groups."""
+    pr = build_problem(fast_config(5))
+    assert pr.x_index.shape == (6, NX) and pr.u_index.shape == (5, 5)
+    assert np.all(
+        np.diff(np.concatenate([np.r_[pr.x_index[k], pr.u_index[k]] for k in range(5)])) == 1
+    )
+    n_g = pr.g.numel()
+    assert sorted(np.concatenate(list(pr.g_groups.values())).tolist()) == list(range(n_g))
+    assert pr.g_groups["skid"].size == 6 * 5 and pr.g_groups["wheel_speed"].size == 3 * 5
+
+
+def test_hard_profile_activates_limits_without_plant_violations():
+    """A roll-rate step beyond the wheels' friction capacity drives the commands onto the
+    skid limit (utilisation at the 2 % margin), and the plant sees no skid, torque,
+    contact or wheel-speed violation."""
+    cfg = fast_config(10)
+    prof = roll_step_profile()
+    result = simulate(cfg, prof, MpcController(cfg, prof))
+    m = run_metrics(result, cfg)
+    assert m.peak_skid_utilisation > 0.97
+    assert m.peak_skid_utilisation <= 1.0
+    assert m.violations == 0 and m.fallbacks == 0
+    assert np.max(result.omega_B[:, 0]) > 1.5  # the sphere really rolls
+
+
+def test_plant_punishes_a_command_beyond_friction():
+    """A torque beyond μ r_z N skids in the plant: only the friction limit is transmitted."""
+    cfg = fast_config()
+    plant = Plant(cfg)
+    tr = plant.traction(np.array([199.0, 0.0, 0.0]))
+    limit = cfg.platform.friction_coefficient * cfg.platform.wheel_radius * tr.normal[0]
+    assert tr.skidding[0] and not tr.skidding[1:].any()
+    assert tr.tau[0] == pytest.approx(limit, rel=1e-9)
+    tr = plant.traction(np.array([250.0, 0.0, 0.0]))
+    assert tr.saturated[0]
+
+
+def _braking(horizon_steps: int, preview: str) -> float:
+    d = car_braking(decel=8.0, speed_kmh=60.0)
+    keep = d["t"] <= 5.0 + 1e-9
+    prof = Profile(
+        t=d["t"][keep], f_ref=d["f"][keep], omega_ref=d["w"][keep], path="braking.csv"
+    ).resample(0.05)
+    cfg = fast_config(horizon_steps, preview=preview)
+    return run_metrics(simulate(cfg, prof, MpcController(cfg, prof)), cfg).score.E
+
+
+def test_oracle_preview_beats_hold_on_braking():
+    """Seeing the braking coming (oracle) lets the sphere pre-tilt: lower E than hold."""
+    e_oracle, e_hold = _braking(20, "oracle"), _braking(20, "hold")
+    assert e_oracle < 0.9 * e_hold
+
+
+def test_solver_failure_falls_back_to_shifted_plan(monkeypatch):
+    """When the solver fails, the controller sends the shifted previous plan, within the
+    limits, counts the fallback, and the run completes."""
+    cfg = fast_config(10)
+    prof = roll_step_profile(duration=1.5)
+    ctrl = MpcController(cfg, prof)
+    real = ctrl.solver.solve
+    calls = {"n": 0}
+
+    def flaky(*a, **k):
+        calls["n"] += 1
+        r = real(*a, **k)
+        if 12 <= calls["n"] <= 15:
+            return dataclasses.replace(r, success=False, status="Injected_Failure")
+        return r
+
+    monkeypatch.setattr(ctrl.solver, "solve", flaky)
+    result = simulate(cfg, prof, ctrl)
+    m = run_metrics(result, cfg)
+    assert m.fallbacks == 4 and m.solver_failures == 4
+    assert m.violations == 0
+    g = ctrl.problem.stage.platform.geometry
+    for tau in result.tau_cmd:
+        assert feasible_torque_scale(cfg.platform, g, tau) == 1.0
+
+
+def test_exception_in_solver_is_a_failure_not_a_crash(monkeypatch):
+    """An exception inside the solver call becomes an unsuccessful SolveResult."""
+    cfg = fast_config(5)
+    pr = build_problem(cfg)
+    s = NlpSolver(pr, cfg.solver)
+
+    def boom(**_):
+        raise RuntimeError("NaN in evaluation")
+
+    monkeypatch.setattr(s, "_solver", boom)
+    x0 = rest_state(pr.stage)
+    r = s.solve(pr.pack_parameters(x0, np.zeros((6, 6)), np.zeros((6, 3))), pr.initial_guess(x0))
+    assert isinstance(r, SolveResult) and not r.success and "NaN" in r.status
+
+
+def test_replay_of_commands_reproduces_trajectory(tmp_path):
+    """Replaying commands.csv through the plant configured by run.json reproduces the
+    recorded attitude, rates, specific force and normal forces."""
+    from atlas_mpc.profilegen.writer import write_profile_csv
+
+    prof = roll_step_profile(duration=1.5, rate=1.0)
+    path = write_profile_csv(
+        tmp_path / "roll.csv", prof.t, prof.f_ref, prof.omega_ref, {"source": "synthetic"}
+    )
+    run = cue(path, config=fast_config(10), out_dir=tmp_path / "run")
+    assert (tmp_path / "run" / "run.json").exists()
+    result, traj = replay(tmp_path / "run")
+    for i, c in enumerate(("qw", "qx", "qy", "qz")):
+        np.testing.assert_allclose(result.q[:, i], traj[c], atol=REPLAY_TOL)
+    for i, a in enumerate("xyz"):
+        np.testing.assert_allclose(result.omega_B[:, i], traj[f"w{a}"], atol=REPLAY_TOL)
+        np.testing.assert_allclose(result.f_B[:, i], traj[f"f{a}"], atol=REPLAY_TOL)
+        np.testing.assert_allclose(result.normal[:, i], traj[f"normal_force_{i + 1}"], atol=1e-6)
+    assert run.metrics.n_steps == traj["t"].size
