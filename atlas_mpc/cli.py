@@ -100,7 +100,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="axes of the profile file (frd: y and z negated on reading)",
     )
     p.add_argument("--config", metavar="FILE", help="TOML configuration file")
-    p.add_argument("--controller", choices=["mpc"], default="mpc")
+    p.add_argument("--controller", choices=["mpc", "lqr", "washout"], default="mpc")
     p.add_argument("--solver", help="solver preset (default from the configuration: ipopt)")
     p.add_argument(
         "--preview",

@@ -426,6 +426,52 @@ class SimulationParams:
 
 
 @dataclass(frozen=True)
+class WashoutParams:
+    """Classical washout (Reid & Nahon structure), per DESIGN.md §5 thresholds.
+
+    Rotational channel: first-order high-pass ``s/(s + ω_r)`` on the body rates.
+    Tilt coordination: second-order low-pass ``ω_t²/(s² + 2 ζ_t ω_t s + ω_t²)`` on the
+    horizontal specific force, tilt ``asin(f/g)``, tilt rate limited to the perception
+    threshold. Translational channel: unused (no gantry model). Defaults are of the
+    order used for hexapods in Reid & Nahon (1985).
+    """
+
+    rotational_break_frequency: float = 0.5  # ω_r [rad/s]
+    tilt_frequency: float = 5.0  # ω_t [rad/s]
+    tilt_damping: float = 1.0  # ζ_t [-]
+    tilt_max: float = math.radians(60.0)  # [rad]
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            object.__setattr__(
+                self, f.name, _finite_positive(f"washout.{f.name}", getattr(self, f.name))
+            )
+        if self.tilt_max >= math.pi / 2:
+            raise ConfigError(
+                "must be below 90°", field="washout.tilt_max_deg", value=math.degrees(self.tilt_max)
+            )
+
+
+@dataclass(frozen=True)
+class LqrParams:
+    """LQR tracking of the washout trajectory: ``Q = diag(1/θ², 1/Ω²)``, ``R = 1/τ²``
+    (Bryson's rule with the acceptable attitude, rate and torque sizes)."""
+
+    attitude_error: float = 0.05  # [rad]
+    rate_error: float = 0.2  # [rad/s]
+    torque: float = 200.0  # [N·m]
+    feedforward: bool = True  # inverse-dynamics feed-forward of the reference
+
+    def __post_init__(self) -> None:
+        for name in ("attitude_error", "rate_error", "torque"):
+            object.__setattr__(self, name, _finite_positive(f"lqr.{name}", getattr(self, name)))
+        if not isinstance(self.feedforward, bool):
+            raise ConfigError(
+                "must be true or false", field="lqr.feedforward", value=self.feedforward
+            )
+
+
+@dataclass(frozen=True)
 class Config:
     """The whole configuration of a run: one frozen object per TOML table."""
 
@@ -434,6 +480,8 @@ class Config:
     mpc: MpcParams = field(default_factory=MpcParams)
     solver: SolverParams = field(default_factory=SolverParams)
     simulation: SimulationParams = field(default_factory=SimulationParams)
+    washout: WashoutParams = field(default_factory=WashoutParams)
+    lqr: LqrParams = field(default_factory=LqrParams)
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> Config:
@@ -449,7 +497,7 @@ class Config:
     def to_dict(self) -> dict[str, Any]:
         """Plain-data form (SI units, radians) for ``run.json``."""
         out: dict[str, Any] = {"platform": self.platform.to_dict()}
-        for name in ("perception", "mpc", "solver", "simulation"):
+        for name in ("perception", "mpc", "solver", "simulation", "washout", "lqr"):
             out[name] = {
                 k: (str(v) if isinstance(v, enum.Enum) else v)
                 for k, v in dataclasses.asdict(getattr(self, name)).items()
@@ -464,6 +512,8 @@ _SECTIONS: dict[str, tuple[type, Mapping[str, tuple[str, bool]]]] = {
     "mpc": (MpcParams, {}),
     "solver": (SolverParams, {}),
     "simulation": (SimulationParams, {}),
+    "washout": (WashoutParams, {"tilt_max_deg": ("tilt_max", False)}),
+    "lqr": (LqrParams, {}),
 }
 
 

@@ -13,9 +13,9 @@ from atlas_mpc.config import Config
 from atlas_mpc.metrics import RunMetrics, run_metrics
 from atlas_mpc.profiles import Frame, Profile, default_profile_path, load_profile
 from atlas_mpc.runs import read_run, write_run
-from atlas_mpc.simulation import SimulationResult, simulate
+from atlas_mpc.simulation import SimulationResult, ideal_run, simulate
 
-CONTROLLERS = ("mpc",)
+CONTROLLERS = ("mpc", "lqr", "washout")
 
 
 @dataclass(frozen=True)
@@ -35,6 +35,10 @@ def make_controller(name: str, config: Config, profile: Profile):
         from atlas_mpc.controllers.mpc import MpcController
 
         return MpcController(config, profile)
+    if name == "lqr":
+        from atlas_mpc.controllers.lqr import LqrController
+
+        return LqrController(config, profile)
     raise ValueError(f"unknown controller {name!r}; available: {', '.join(CONTROLLERS)}")
 
 
@@ -62,13 +66,39 @@ def cue(
     """
     config = config or Config()
     raw, profile = load_reference(profile_path, frame, config)
-    ctrl = make_controller(controller, config, profile)
-    result = simulate(config, profile, ctrl, progress=progress)
+    if controller == "washout":
+        result = washout_run(config, profile)
+    else:
+        ctrl = make_controller(controller, config, profile)
+        result = simulate(config, profile, ctrl, progress=progress)
     metrics = run_metrics(result, config)
     out = None
     if out_dir is not None:
         out = write_run(out_dir, result, config, raw, metrics)
     return CueRun(result=result, metrics=metrics, profile=profile, config=config, out_dir=out)
+
+
+def washout_run(config: Config, profile: Profile) -> SimulationResult:
+    """The ideal platform following the classical washout exactly (inverse dynamics)."""
+    from atlas_mpc.controllers.washout import washout_trajectory
+
+    w = washout_trajectory(config, profile)
+    return ideal_run(
+        config,
+        profile,
+        w.q,
+        w.omega_B,
+        w.alpha_B,
+        "washout",
+        {
+            "controller": "washout",
+            "washout": config.to_dict()["washout"],
+            "translational_channel": "unused (gantry not modelled)",
+            "translational_unused_rms": np.sqrt(
+                np.mean(w.translational_unused**2, axis=0)
+            ).tolist(),
+        },
+    )
 
 
 def replay(run_dir: str | Path) -> tuple[SimulationResult, dict]:

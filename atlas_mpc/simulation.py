@@ -26,6 +26,7 @@ from atlas_mpc.controllers.base import Controller
 from atlas_mpc.platform import AtlasPlatform
 from atlas_mpc.platform.contact import normal_force_map
 from atlas_mpc.profiles import Profile
+from atlas_mpc.rotations import quat_to_rotation
 
 #: Relative slack before a plant-side limit counts as violated.
 VIOLATION_TOL = 1e-6
@@ -156,17 +157,23 @@ def simulate(
     *,
     progress: Callable[[int, int], None] | None = None,
     commands: np.ndarray | None = None,
+    initial_state: np.ndarray | None = None,
 ) -> SimulationResult:
     """Run ``controller`` in closed loop with the plant over ``profile``.
 
     ``profile`` must be on the control grid (``profile.resample(config.mpc.dt)``).
     With ``commands`` (n, 3) given, the controller is bypassed and the commands are
-    replayed open loop (used to check a run's ``commands.csv``).
+    replayed open loop (used to check a run's ``commands.csv``). ``initial_state``
+    ``[q, Ω_B]`` defaults to upright rest.
     """
     dt = config.mpc.dt
     plant = Plant(config)
     n = profile.t.size
-    x = np.array([1.0, 0, 0, 0, 0, 0, 0])
+    x = (
+        np.array([1.0, 0, 0, 0, 0, 0, 0])
+        if initial_state is None
+        else np.array(initial_state, dtype=float)
+    )
     if commands is None:
         if controller is None:
             raise ValueError("simulate needs a controller or commands to replay")
@@ -220,4 +227,58 @@ def simulate(
         settings={} if controller is None or commands is not None else controller.settings(),
         **out,
         **flags,
+    )
+
+
+def ideal_run(
+    config: Config,
+    profile: Profile,
+    q: np.ndarray,
+    omega_B: np.ndarray,
+    alpha_B: np.ndarray,
+    controller: str,
+    settings: dict | None = None,
+) -> SimulationResult:
+    """An ideal platform that follows ``(q, Ω_B, Λ_B)`` exactly (no plant).
+
+    The commands are the inverse-dynamics torques of that motion (paper §4); where
+    they exceed the motor or friction limits the violation is recorded in
+    ``saturated`` / ``skidding`` rather than hidden, as the real platform could not
+    follow.
+    """
+    plant = Plant(config)
+    m = plant.model
+    p = plant.params
+    n = profile.t.size
+    tau = np.zeros((n, 3))
+    normal, f_B, ws = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3))
+    for k in range(n):
+        R = quat_to_rotation(q[k])
+        tau[k] = m.inverse_dynamics(q[k], R @ omega_B[k], R @ alpha_B[k])
+        normal[k] = m.normal_forces(tau[k])
+        f_B[k] = m.specific_force_head(q[k], omega_B[k], alpha_B[k])
+        ws[k] = m.wheel_speeds_from_body_rate(q[k], omega_B[k])
+    limit = p.friction_coefficient * p.wheel_radius * np.maximum(normal, 0.0)
+    return SimulationResult(
+        t=profile.t.copy(),
+        q=q.copy(),
+        omega_B=omega_B.copy(),
+        tau_cmd=tau,
+        tau_applied=tau,
+        normal=normal,
+        wheel_speeds=ws,
+        f_B=f_B,
+        f_ref=profile.f_ref.copy(),
+        omega_ref=profile.omega_ref.copy(),
+        step_time_ms=np.zeros(n),
+        success=np.ones(n, dtype=bool),
+        fallback=np.zeros(n, dtype=bool),
+        limited=np.zeros(n, dtype=bool),
+        iterations=np.zeros(n, dtype=int),
+        skidding=np.abs(tau) > limit * (1 + VIOLATION_TOL),
+        saturated=np.abs(tau) > p.torque_max * (1 + VIOLATION_TOL),
+        status=["ideal"] * n,
+        controller=controller,
+        dt=config.mpc.dt,
+        settings=settings or {},
     )

@@ -98,3 +98,21 @@ def test_cue_writes_run_and_bad_profile_writes_nothing(tmp_path, capsys):
     assert r.returncode != 0 and "line" in r.stderr and "column 'fz'" in r.stderr
     assert not (tmp_path / "badrun").exists()
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".badrun")]
+
+
+def test_cue_baseline_controllers(tmp_path):
+    """`cue --controller washout|lqr` write runs in the same format, named in run.json."""
+    from helpers import roll_step_profile
+
+    from atlas_mpc.profilegen.writer import write_profile_csv
+
+    prof = roll_step_profile(duration=2.5, rate=0.5)
+    path = write_profile_csv(
+        tmp_path / "p.csv", prof.t, prof.f_ref, prof.omega_ref, {"source": "synthetic"}
+    )
+    for c in ("washout", "lqr"):
+        out = tmp_path / c
+        assert main(["cue", str(path), "--controller", c, "--out", str(out)]) == 0
+        run = json.loads((out / "run.json").read_text())
+        assert run["controller"] == c and "E" in run["metrics"]["score"]
+        assert (out / "commands.csv").exists() and (out / "trajectory.csv").exists()
