@@ -78,6 +78,22 @@ def _cmd_cue(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from atlas_mpc.config import load_config
+    from atlas_mpc.jobs import compare
+
+    out = compare(
+        args.profiles,
+        out_dir=args.out,
+        frame=args.frame,
+        config=load_config(args.config),
+        workers=args.workers,
+        progress=ProgressBar("compare"),
+    )
+    print(f"wrote {out}/metrics.json, {out}/report.html and one run per profile/controller")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``atlas-mpc`` argument parser."""
     parser = argparse.ArgumentParser(
@@ -114,6 +130,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="output run directory (default: runs/latest)",
     )
     p.set_defaults(func=_cmd_cue)
+
+    p = sub.add_parser("compare", help="run every controller on every profile, with a report")
+    p.add_argument("profiles", nargs="+", help="profile CSV files")
+    p.add_argument("--frame", choices=["flu", "frd"], default="flu")
+    p.add_argument("--config", metavar="FILE", help="TOML configuration file")
+    p.add_argument("--out", metavar="DIR", required=True, help="output directory")
+    p.add_argument("--workers", type=int, default=2, help="parallel processes (profiles)")
+    p.set_defaults(func=_cmd_compare)
     return parser
 
 

@@ -115,3 +115,68 @@ def replay(run_dir: str | Path) -> tuple[SimulationResult, dict]:
     dt = float(files.run["dt"])
     cfg = dataclasses.replace(config, mpc=dataclasses.replace(config.mpc, dt=dt))
     return simulate(cfg, profile, None, commands=files.commands[:, 1:4]), files.trajectory
+
+
+def _compare_one(args: tuple) -> tuple[str, dict]:
+    """Worker: every controller on one profile; writes the runs, returns the results."""
+    path, frame, config, controllers, out_dir = args
+    stem = Path(path).stem
+    out = {}
+    for c in controllers:
+        run = cue(path, frame=frame, config=config, controller=c, out_dir=Path(out_dir) / stem / c)
+        out[c] = (run.result, run.metrics)
+    return stem, out
+
+
+def compare(
+    profiles: list[str | Path],
+    *,
+    out_dir: str | Path,
+    frame: Frame | str = Frame.FLU,
+    config: Config | None = None,
+    controllers: tuple[str, ...] = CONTROLLERS,
+    workers: int = 2,
+    progress: Callable[[int, int], None] | None = None,
+) -> Path:
+    """Run every controller on every profile (profiles in parallel processes), then write
+    ``metrics.json`` and the self-contained ``report.html`` into ``out_dir``."""
+    import concurrent.futures as cf
+    import json
+    import multiprocessing as mp
+    import os
+
+    from atlas_mpc.report.html import build_report
+
+    config = config or Config()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    for p in profiles:  # validate every input before any work starts
+        load_reference(p, frame, config)
+    tasks = [(str(p), frame, config, controllers, str(out)) for p in profiles]
+    results: dict[str, dict] = {}
+    done = 0
+    if workers > 1 and len(tasks) > 1:
+        with cf.ProcessPoolExecutor(
+            max_workers=min(workers, len(tasks)), mp_context=mp.get_context("spawn")
+        ) as ex:
+            for stem, res in ex.map(_compare_one, tasks):
+                results[stem] = res
+                done += 1
+                if progress:
+                    progress(done, len(tasks))
+    else:
+        for t in tasks:
+            stem, res = _compare_one(t)
+            results[stem] = res
+            done += 1
+            if progress:
+                progress(done, len(tasks))
+    metrics = {stem: {c: m.to_dict() for c, (_, m) in res.items()} for stem, res in results.items()}
+    for name, text in (
+        ("metrics.json", json.dumps(metrics, indent=2) + "\n"),
+        ("report.html", build_report(results, config)),
+    ):
+        tmp = out / f".{name}.tmp"
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, out / name)
+    return out

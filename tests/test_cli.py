@@ -116,3 +116,41 @@ def test_cue_baseline_controllers(tmp_path):
         run = json.loads((out / "run.json").read_text())
         assert run["controller"] == c and "E" in run["metrics"]["score"]
         assert (out / "commands.csv").exists() and (out / "trajectory.csv").exists()
+
+
+def test_compare_writes_metrics_and_headless_report(tmp_path):
+    """`compare` runs every controller on every profile (two worker processes), writes
+    metrics.json and a self-contained report.html naming every profile and controller."""
+    from helpers import roll_step_profile
+
+    from atlas_mpc.profilegen.writer import write_profile_csv
+
+    paths = []
+    for name, rate in (("slow_roll", 0.3), ("fast_roll", 2.5)):
+        prof = roll_step_profile(duration=2.5, rate=rate)
+        paths.append(
+            str(
+                write_profile_csv(
+                    tmp_path / f"{name}.csv",
+                    prof.t,
+                    prof.f_ref,
+                    prof.omega_ref,
+                    {"source": "synthetic"},
+                )
+            )
+        )
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("[mpc]\nhorizon_steps = 8\n")
+    out = tmp_path / "cmp"
+    assert main(["compare", *paths, "--config", str(cfg), "--out", str(out)]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert set(metrics) == {"slow_roll", "fast_roll"}
+    for stem in metrics:
+        assert set(metrics[stem]) == {"mpc", "lqr", "washout"}
+        for c in metrics[stem]:
+            assert (out / stem / c / "run.json").exists()
+    page = (out / "report.html").read_text()
+    assert page.count("<img src='data:image/png;base64,") == 8
+    for word in ("slow_roll", "fast_roll", "mpc", "lqr", "washout"):
+        assert word in page
+    assert metrics["fast_roll"]["washout"]["violations"] > 0

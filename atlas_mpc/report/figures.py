@@ -1,0 +1,95 @@
+"""Matplotlib figures of runs: each function takes results and returns a Figure.
+
+Headless (Agg canvas, no pyplot state), never blocks.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from atlas_mpc.config import Config
+from atlas_mpc.metrics import perceived_signals
+from atlas_mpc.rotations import quat_to_rotation, rotation_to_euler
+from atlas_mpc.simulation import SimulationResult, plant_params
+
+AXES = "xyz"
+
+
+def perceived_figure(results: Mapping[str, SimulationResult], config: Config, title: str) -> Figure:
+    """Perceived specific force and angular velocity per axis: vehicle vs each controller."""
+    fig = Figure(figsize=(11, 7), constrained_layout=True)
+    ax = fig.subplots(3, 2, sharex=True)
+    first = next(iter(results.values()))
+    fr, wr = perceived_signals(first.f_ref, first.omega_ref, first.dt, config.perception)
+    for i in range(3):
+        ax[i, 0].plot(first.t, fr[:, i], "k", lw=2, label="vehicle")
+        ax[i, 1].plot(first.t, np.degrees(wr[:, i]), "k", lw=2, label="vehicle")
+        for name, r in results.items():
+            fp, wp = perceived_signals(r.f_B, r.omega_B, r.dt, config.perception)
+            ax[i, 0].plot(r.t, fp[:, i], label=name)
+            ax[i, 1].plot(r.t, np.degrees(wp[:, i]), label=name)
+        ax[i, 0].set_ylabel(f"perceived f_{AXES[i]} [m/s²]")
+        ax[i, 1].set_ylabel(f"perceived ω_{AXES[i]} [deg/s]")
+    ax[2, 0].set_xlabel("t [s]")
+    ax[2, 1].set_xlabel("t [s]")
+    ax[0, 1].legend(loc="best", fontsize=8)
+    fig.suptitle(f"{title}: perceived motion, vehicle vs platform")
+    return fig
+
+
+def torque_figure(results: Mapping[str, SimulationResult], config: Config, title: str) -> Figure:
+    """Wheel torques against the motor and skid limits, and skid-limit utilisation."""
+    p = plant_params(config)
+    fig = Figure(figsize=(11, 3.2 * (len(results) + 1)), constrained_layout=True)
+    ax = fig.subplots(len(results) + 1, 1, sharex=True, squeeze=False)[:, 0]
+    mu_r = p.friction_coefficient * p.wheel_radius
+    for a, (name, r) in zip(ax, results.items(), strict=False):
+        for i in range(3):
+            (line,) = a.plot(r.t, r.tau_cmd[:, i], label=f"τ_{i + 1}")
+            a.plot(r.t, mu_r * r.normal[:, i], ":", color=line.get_color(), lw=1)
+            a.plot(r.t, -mu_r * r.normal[:, i], ":", color=line.get_color(), lw=1)
+        a.axhline(p.torque_max, color="r", lw=1)
+        a.axhline(-p.torque_max, color="r", lw=1)
+        a.set_ylabel(f"{name}\ntorque [N·m]")
+        a.legend(loc="upper right", fontsize=8, ncol=3)
+    for name, r in results.items():
+        util = np.abs(r.tau_cmd) / np.maximum(mu_r * r.normal, 1e-9)
+        ax[-1].plot(r.t, np.max(util, axis=1), label=name)
+    ax[-1].axhline(1.0, color="r", lw=1)
+    ax[-1].set_ylabel("peak skid utilisation [-]")
+    ax[-1].set_xlabel("t [s]")
+    ax[-1].legend(fontsize=8)
+    fig.suptitle(f"{title}: wheel torques (dotted: skid limit μ r N, red: motor limit)")
+    return fig
+
+
+def attitude_figure(results: Mapping[str, SimulationResult], title: str) -> Figure:
+    """Sphere attitude as Euler angles (eq 17) [deg] for each controller."""
+    fig = Figure(figsize=(11, 6), constrained_layout=True)
+    ax = fig.subplots(3, 1, sharex=True)
+    for name, r in results.items():
+        e = np.degrees(np.array([rotation_to_euler(quat_to_rotation(q)) for q in r.q]))
+        for i, lab in enumerate(("roll Θ_X", "pitch Θ_Y", "yaw Θ_Z")):
+            ax[i].plot(r.t, e[:, i], label=name)
+            ax[i].set_ylabel(f"{lab} [deg]")
+    ax[0].legend(fontsize=8)
+    ax[2].set_xlabel("t [s]")
+    fig.suptitle(f"{title}: sphere attitude")
+    return fig
+
+
+def solve_time_figure(results: Mapping[str, SimulationResult]) -> Figure:
+    """Histogram of controller step times [ms] for the controllers that solve online."""
+    fig = Figure(figsize=(8, 4), constrained_layout=True)
+    ax = fig.subplots()
+    for name, r in results.items():
+        if np.any(r.step_time_ms > 0):
+            ax.hist(r.step_time_ms, bins=40, alpha=0.6, label=name)
+    ax.axvline(10.0, color="r", lw=1, label="100 Hz budget")
+    ax.set_xlabel("controller step time [ms]")
+    ax.set_ylabel("steps")
+    ax.legend()
+    return fig

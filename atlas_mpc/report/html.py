@@ -1,0 +1,67 @@
+"""Self-contained HTML comparison report (figures embedded as PNG data URIs)."""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+from collections.abc import Mapping
+
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from atlas_mpc.config import Config
+from atlas_mpc.metrics import RunMetrics
+from atlas_mpc.report import figures
+from atlas_mpc.simulation import SimulationResult
+
+
+def _png(fig: Figure) -> str:
+    FigureCanvasAgg(fig)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=90)
+    return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
+
+
+def build_report(
+    runs: Mapping[str, Mapping[str, tuple[SimulationResult, RunMetrics]]], config: Config
+) -> str:
+    """HTML page: summary table, then per profile the perceived motion, torques against
+    limits, skid utilisation, attitude and a solve-time histogram."""
+    rows = []
+    for prof, ctrls in runs.items():
+        for name, (_, m) in ctrls.items():
+            s = m.score
+            rows.append(
+                f"<tr><td>{html.escape(prof)}</td><td>{name}</td><td><b>{s.E:.2f}</b></td>"
+                f"<td>{s.rmse_specific_force:.3f}</td><td>{s.rmse_angular_velocity:.4f}</td>"
+                f"<td>{m.peak_torque:.0f}</td><td>{m.peak_skid_utilisation:.2f}</td>"
+                f"<td>{m.violations}</td><td>{m.limited_commands}</td>"
+                f"<td>{m.step_time_ms_p50:.1f} / {m.step_time_ms_p99:.1f}</td></tr>"
+            )
+    parts = [
+        "<!DOCTYPE html><html><head><meta charset='utf-8'><title>atlas_mpc comparison</title>",
+        "<style>body{font-family:sans-serif;margin:2em}table{border-collapse:collapse}"
+        "td,th{border:1px solid #999;padding:4px 8px;text-align:right}img{max-width:100%}"
+        "</style></head><body><h1>atlas_mpc: controller comparison</h1>",
+        "<p>E: threshold-normalised perceived-motion error (DESIGN.md §5), lower is better. "
+        "Violations: plant-side skid, torque, contact and wheel-speed events (wheel-steps). "
+        "Limited: steps whose command was scaled into the limits.</p>",
+        "<table><tr><th>profile</th><th>controller</th><th>E</th><th>RMSE f̂ [m/s²]</th>"
+        "<th>RMSE ω̂ [rad/s]</th><th>peak τ [N·m]</th><th>peak skid util.</th>"
+        "<th>violations</th><th>limited</th><th>step p50 / p99 [ms]</th></tr>",
+        *rows,
+        "</table>",
+    ]
+    for prof, ctrls in runs.items():
+        res = {name: r for name, (r, _) in ctrls.items()}
+        parts.append(f"<h2 id='{html.escape(prof)}'>{html.escape(prof)}</h2>")
+        for fig in (
+            figures.perceived_figure(res, config, prof),
+            figures.torque_figure(res, config, prof),
+            figures.attitude_figure(res, prof),
+            figures.solve_time_figure(res),
+        ):
+            parts.append(f"<img src='{_png(fig)}'>")
+    parts.append("</body></html>")
+    return "\n".join(parts)
