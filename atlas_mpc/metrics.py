@@ -35,6 +35,19 @@ def _pearson(a: np.ndarray, b: np.ndarray) -> float | None:
     return float(np.mean((a - a.mean()) * (b - b.mean())) / (sa * sb))
 
 
+def delay(
+    platform: np.ndarray, reference: np.ndarray, dt: float, max_lag: float = 1.0
+) -> float | None:
+    """Lag [s] in ``[0, max_lag]`` that maximises the correlation of ``platform`` with the
+    delayed ``reference`` (``None`` where either signal is constant)."""
+    a, b = platform - platform.mean(), reference - reference.mean()
+    if np.std(a) < 1e-9 or np.std(b) < 1e-9:
+        return None
+    lags = range(min(round(max_lag / dt), a.size - 2) + 1)
+    c = [_pearson(a[k:], b[: b.size - k]) or -np.inf for k in lags]
+    return float(np.argmax(c) * dt)
+
+
 @dataclass(frozen=True)
 class CueingScore:
     """Perceived-motion error of a platform against a vehicle reference."""
@@ -46,6 +59,8 @@ class CueingScore:
     rmse_angular_velocity_axes: tuple[float, float, float]
     corr_specific_force_axes: tuple[float | None, float | None, float | None]
     corr_angular_velocity_axes: tuple[float | None, float | None, float | None]
+    delay_specific_force_axes: tuple[float | None, float | None, float | None]  # [s]
+    delay_angular_velocity_axes: tuple[float | None, float | None, float | None]  # [s]
 
 
 def perceived_signals(
@@ -78,6 +93,8 @@ def cueing_score(
         rmse_angular_velocity_axes=tuple(float(np.sqrt(np.mean(ew[:, i] ** 2))) for i in range(3)),
         corr_specific_force_axes=tuple(_pearson(fp[:, i], fr[:, i]) for i in range(3)),
         corr_angular_velocity_axes=tuple(_pearson(wp[:, i], wr[:, i]) for i in range(3)),
+        delay_specific_force_axes=tuple(delay(fp[:, i], fr[:, i], dt) for i in range(3)),
+        delay_angular_velocity_axes=tuple(delay(wp[:, i], wr[:, i], dt) for i in range(3)),
     )
 
 

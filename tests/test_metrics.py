@@ -48,3 +48,14 @@ def test_constant_offset_in_steady_state():
     )
     assert s.rmse_specific_force == pytest.approx(0.2, rel=1e-9)
     assert s.E == pytest.approx(0.2 / 0.17, rel=1e-9)
+
+
+def test_delay_of_a_shifted_signal():
+    """A platform signal that is the reference delayed by 0.3 s has delay 0.3 s."""
+    from atlas_mpc.metrics import delay
+
+    t = np.arange(0, 20, 0.05)
+    ref = np.sin(0.7 * t) + 0.3 * np.sin(2.1 * t)
+    plat = np.interp(t - 0.3, t, ref, left=ref[0])
+    assert delay(plat, ref, 0.05) == pytest.approx(0.3, abs=1e-9)
+    assert delay(np.zeros_like(t), ref, 0.05) is None
