@@ -21,11 +21,6 @@ def is_symbolic(*values: Any) -> bool:
     return any(isinstance(v, _CA_TYPES) for v in values)
 
 
-def asvec(v: Any) -> Any:
-    """A 1-D NumPy array, or the CasADi value unchanged."""
-    return v if is_symbolic(v) else np.asarray(v, dtype=float).reshape(-1)
-
-
 def mtimes(A: Any, b: Any) -> Any:
     """Matrix product ``A @ b`` for NumPy or CasADi operands."""
     if is_symbolic(A, b):
@@ -34,11 +29,6 @@ def mtimes(A: Any, b: Any) -> Any:
             b if is_symbolic(b) else ca.DM(np.asarray(b, dtype=float)),
         )
     return np.asarray(A, dtype=float) @ np.asarray(b, dtype=float)
-
-
-def transpose(A: Any) -> Any:
-    """Transpose for NumPy or CasADi matrices."""
-    return A.T
 
 
 def cross(a: Any, b: Any) -> Any:
@@ -103,8 +93,3 @@ def _col(v: Any) -> Any:
     if is_symbolic(v):
         return v
     return ca.DM(np.asarray(v, dtype=float).reshape(-1, 1))
-
-
-def index(v: Any, i: int) -> Any:
-    """Element ``i`` of a vector (scalar for NumPy, 1×1 for CasADi)."""
-    return v[i]

@@ -140,7 +140,7 @@ class MpcController:
             w0 = pr.initial_guess(x0)
         else:
             w0 = self._w.copy()
-            w0[pr.x_index[0]] = pr.pack_parameters(x0, y_ref, w_ref)[:NX]
+            w0[pr.x_index[0]] = p[:NX]  # the packed (scaled) initial state
         res = self.solver.solve(p, w0, self._lam_g, self._lam_w)
         self.last_solution = res
         fallback = False
