@@ -37,9 +37,17 @@ GRAVITY = 9.80665  # [m/s²] standard gravity; g_G = [0, 0, -GRAVITY]
 
 #: Largest condition number accepted for the drive-axis and contact-normal matrices.
 MAX_GEOMETRY_CONDITION = 50.0
+#: Shortest shooting interval / control period [s] and longest horizon [stages].
+MIN_DT = 1e-3
+MAX_HORIZON_STEPS = 500
+#: IPOPT's linear solvers (which of them a CasADi build has is checked when the
+#: solver is built: only mumps and spral ship with the PyPI wheels).
+IPOPT_LINEAR_SOLVERS = ("mumps", "spral", "ma27", "ma57", "ma77", "ma86", "ma97", "pardiso")
 
 
 def _finite_positive(name: str, value: float, *, allow_zero: bool = False) -> float:
+    if isinstance(value, bool | str):  # float(True) and float("1e3") would pass
+        raise ConfigError("must be a number", field=name, value=value)
     try:
         v = float(value)
     except (TypeError, ValueError):
@@ -333,6 +341,14 @@ class MpcParams:
     weight_rate_tracking: float = 8.026
     rk4_substeps: int = 1
     constraint_margin: float = 0.02  # fraction kept below the skid and torque limits [-]
+    # the contact is never known exactly: the skid and contact limits hold for every
+    # friction coefficient in μ(1 ± friction_uncertainty) and every mass in
+    # m(1 ± mass_uncertainty) (platform.contact.worst_case_params)
+    friction_uncertainty: float = 0.2  # [-]
+    mass_uncertainty: float = 0.2  # [-]
+    # fallback (solver failed, late or non-finite): the last accepted plan is followed for
+    # at most this many steps, then the sphere is braked to rest within its limits
+    fallback_plan_steps: int = 10
 
     def __post_init__(self) -> None:
         p = "mpc."
@@ -341,8 +357,20 @@ class MpcParams:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ConfigError("must be a positive integer", field=p + name, value=v)
-        if self.dt > 0.5:
-            raise ConfigError("shooting interval longer than 0.5 s", field=p + "dt", value=self.dt)
+        if not MIN_DT <= self.dt <= 0.5:
+            raise ConfigError(
+                f"shooting interval must lie between {MIN_DT:g} s and 0.5 s",
+                field=p + "dt",
+                value=self.dt,
+            )
+        if self.horizon_steps > MAX_HORIZON_STEPS:
+            raise ConfigError(
+                f"must be at most {MAX_HORIZON_STEPS}",
+                field=p + "horizon_steps",
+                value=self.horizon_steps,
+            )
+        if self.rk4_substeps > 50:
+            raise ConfigError("must be at most 50", field=p + "rk4_substeps", value=self.rk4_substeps)
         try:
             object.__setattr__(self, "preview", Preview(self.preview))
         except ValueError:
@@ -368,6 +396,16 @@ class MpcParams:
         if m >= 0.5:
             raise ConfigError("must be below 0.5", field=p + "constraint_margin", value=m)
         object.__setattr__(self, "constraint_margin", m)
+        for name in ("friction_uncertainty", "mass_uncertainty"):
+            u = _finite_positive(p + name, getattr(self, name), allow_zero=True)
+            if u >= 0.9:
+                raise ConfigError("must be below 0.9", field=p + name, value=u)
+            object.__setattr__(self, name, u)
+        v = self.fallback_plan_steps
+        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+            raise ConfigError(
+                "must be a non-negative integer", field=p + "fallback_plan_steps", value=v
+            )
 
     @property
     def horizon(self) -> float:
@@ -436,6 +474,25 @@ class SolverParams:
                 raise ConfigError("must be a positive integer", field=f"solver.{key}", value=v)
         object.__setattr__(self, "tol", _finite_positive("solver.tol", self.tol))
         object.__setattr__(self, "qp_tol", _finite_positive("solver.qp_tol", self.qp_tol))
+        pl = self.print_level
+        if isinstance(pl, bool) or not isinstance(pl, int) or not 0 <= pl <= 12:
+            raise ConfigError(
+                "must be an integer from 0 to 12 (IPOPT's print levels)",
+                field="solver.print_level",
+                value=pl,
+            )
+        if self.linear_solver not in IPOPT_LINEAR_SOLVERS:
+            raise ConfigError(
+                f"unknown IPOPT linear solver; one of {', '.join(IPOPT_LINEAR_SOLVERS)}",
+                field="solver.linear_solver",
+                value=self.linear_solver,
+            )
+        if self.max_iter > 100_000:
+            raise ConfigError("must be at most 100000", field="solver.max_iter", value=self.max_iter)
+        if self.sqp_iterations > 1000:
+            raise ConfigError(
+                "must be at most 1000", field="solver.sqp_iterations", value=self.sqp_iterations
+            )
         tb = self.time_budget_ms
         if isinstance(tb, bool) or not isinstance(tb, int | float) or not tb > 0:
             raise ConfigError(
@@ -445,8 +502,20 @@ class SolverParams:
         if not isinstance(self.compile, bool):
             raise ConfigError("must be true or false", field="solver.compile", value=self.compile)
         reg = self.regularisation
-        if isinstance(reg, bool) or not isinstance(reg, int | float) or reg < 0:
-            raise ConfigError("must be a number >= 0", field="solver.regularisation", value=reg)
+        if (
+            isinstance(reg, bool)
+            or not isinstance(reg, int | float)
+            or not math.isfinite(reg)
+            or reg < 0
+        ):
+            raise ConfigError(
+                "must be a finite number >= 0", field="solver.regularisation", value=reg
+            )
+        object.__setattr__(self, "regularisation", float(reg))
+        if not isinstance(self.report_cost, bool):
+            raise ConfigError(
+                "must be true or false", field="solver.report_cost", value=self.report_cost
+            )
 
 
 @dataclass(frozen=True)
@@ -464,10 +533,15 @@ class SimulationParams:
     atol: float = 1e-10
 
     def __post_init__(self) -> None:
+        bounds = {"rtol": (1e-13, 1e-2), "atol": (1e-15, 1e-2)}
         for f in dataclasses.fields(self):
-            object.__setattr__(
-                self, f.name, _finite_positive(f"simulation.{f.name}", getattr(self, f.name))
-            )
+            v = _finite_positive(f"simulation.{f.name}", getattr(self, f.name))
+            lo, hi = bounds.get(f.name, (0.1, 10.0))  # scales: a tenth to ten times nominal
+            if not lo <= v <= hi:
+                raise ConfigError(
+                    f"must lie between {lo:g} and {hi:g}", field=f"simulation.{f.name}", value=v
+                )
+            object.__setattr__(self, f.name, v)
 
 
 @dataclass(frozen=True)
@@ -528,15 +602,45 @@ class Config:
     washout: WashoutParams = field(default_factory=WashoutParams)
     lqr: LqrParams = field(default_factory=LqrParams)
 
+    def __post_init__(self) -> None:
+        # cross-table check: at the lowest mass the limits are designed for, the sphere
+        # must still press on every wheel with at least the minimum normal force
+        p, m = self.platform, self.mpc
+        low = (p.mass * (1 - m.mass_uncertainty) * GRAVITY + p.preload) / (3 * math.cos(p.alpha))
+        if low < p.normal_force_min:
+            raise ConfigError(
+                f"at the lowest mass the controller allows for ({1 - m.mass_uncertainty:.2f} "
+                f"of platform.mass) the static normal force is {low:.1f} N, below "
+                f"platform.normal_force_min = {p.normal_force_min:g} N",
+                field="mpc.mass_uncertainty",
+                value=m.mass_uncertainty,
+            )
+
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> Config:
         """Inverse of :meth:`to_dict` (SI units, radians), e.g. from a ``run.json``."""
         sections = {f.name: f.type for f in dataclasses.fields(cls)}
         kwargs = {}
         for name, values in data.items():
-            if name not in sections:
+            if name not in sections or name not in _SECTIONS:
                 raise ConfigError("unknown section", field=name)
-            kwargs[name] = _SECTIONS[name][0](**values)
+            section_cls = _SECTIONS[name][0]
+            if not isinstance(values, Mapping):
+                raise ConfigError("must be a table", field=name, value=values)
+            # strict JSON writes a non-finite number as null: read back as ±inf where
+            # the field's default is infinite (e.g. solver.time_budget_ms)
+            defaults = {
+                f.name: f.default for f in dataclasses.fields(section_cls) if f.init
+            }
+            fixed = {
+                k: (defaults[k] if v is None and isinstance(defaults.get(k), float)
+                    and not math.isfinite(defaults[k]) else v)
+                for k, v in values.items()
+            }
+            unknown = set(fixed) - set(defaults)
+            if unknown:
+                raise ConfigError("unknown key", field=f"{name}.{sorted(unknown)[0]}")
+            kwargs[name] = section_cls(**fixed)
         return cls(**kwargs)
 
     def to_dict(self) -> dict[str, Any]:
@@ -575,9 +679,9 @@ def config_from_dict(data: Mapping[str, Any], *, file: str | None = None, base: 
                 )
             cls, deg = _SECTIONS[name]
             changes[name] = section_from_table(cls, table, name, deg)
+        return dataclasses.replace(base, **changes)  # cross-table checks
     except ConfigError as exc:
         raise exc.with_file(file) if file else exc from None
-    return dataclasses.replace(base, **changes)
 
 
 def load_config(path: str | Path | None, base: Any = None) -> Any:
@@ -592,9 +696,17 @@ def load_config(path: str | Path | None, base: Any = None) -> Any:
         return base if base is not None else Config()
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        raw = p.read_bytes()
     except OSError as exc:
         raise ConfigError(f"cannot read configuration file: {exc.strerror}", file=str(p)) from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = raw[: exc.start].count(b"\n") + 1
+        raise ConfigError(
+            f"not UTF-8 text (byte 0x{raw[exc.start]:02x} on line {line}); TOML files are UTF-8",
+            file=str(p),
+        ) from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

@@ -95,3 +95,24 @@ class SolverFailure(AtlasMpcError, RuntimeError):
     def __init__(self, message: str, stats: SolverStats | None = None) -> None:
         self.stats = stats
         super().__init__(message if stats is None else f"{message} (status: {stats.status})")
+
+
+class OutputError(AtlasMpcError, OSError):
+    """An output location cannot be used; names the path (nothing was written there)."""
+
+    def __init__(self, message: str, *, path: str) -> None:
+        self.message = message
+        self.path = path
+        super().__init__(str(self))
+
+    def __str__(self) -> str:
+        return f"{self.path or '<empty>'}: {self.message}"
+
+
+class ResamplingWarning(UserWarning):
+    """Resampling a profile onto the control grid removed content above the perception
+    thresholds (it was filtered out, not aliased)."""
+
+
+class SafetyWarning(UserWarning):
+    """A run went on safely but not as planned (e.g. solver trouble handled by fallback)."""

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -10,9 +11,10 @@ from pathlib import Path
 import numpy as np
 
 from atlas_mpc.config import Config
+from atlas_mpc.errors import AtlasMpcError, ResamplingWarning
 from atlas_mpc.metrics import RunMetrics, run_metrics
 from atlas_mpc.profiles import Frame, Profile, default_profile_path, load_profile
-from atlas_mpc.runs import read_run, write_run
+from atlas_mpc.runs import check_run_dir, read_run, write_run
 from atlas_mpc.simulation import SimulationResult, ideal_run, simulate
 
 CONTROLLERS = ("mpc", "lqr", "washout")
@@ -48,7 +50,24 @@ def load_reference(
     """The profile as read and resampled to the control period (at least one horizon)."""
     path = Path(profile_path) if profile_path is not None else default_profile_path()
     raw = load_profile(path, frame, min_duration=config.mpc.horizon)
-    return raw, raw.resample(config.mpc.dt)
+    grid = raw.resample(config.mpc.dt)
+    for line in grid.resampling.warnings:
+        warnings.warn(line, ResamplingWarning, stacklevel=2)
+    return raw, grid
+
+
+def default_run_dir(profile_path: str | Path | None, controller: str) -> Path:
+    """A new directory under ``runs/`` for a run: ``runs/<profile>_<controller>_<time>``
+    (with ``-2``, ``-3`` … appended if taken); never an existing one."""
+    import time
+
+    stem = Path(profile_path).stem if profile_path is not None else default_profile_path().stem
+    base = Path("runs") / f"{stem}_{controller}_{time.strftime('%Y%m%d-%H%M%S')}"
+    out, i = base, 1
+    while out.exists():
+        i += 1
+        out = base.with_name(f"{base.name}-{i}")
+    return out
 
 
 def cue(
@@ -58,13 +77,22 @@ def cue(
     config: Config | None = None,
     controller: str = "mpc",
     out_dir: str | Path | None = None,
+    force: bool = False,
     progress: Callable[[int, int], None] | None = None,
 ) -> CueRun:
     """Run one controller in closed loop on a profile; write the run directory if asked.
 
     Nothing is written unless the whole run succeeds (the directory appears at once).
+    ``out_dir`` is checked before the run starts: it must not exist, be empty, or
+    (with ``force``) hold an earlier run and nothing else.
     """
     config = config or Config()
+    if controller not in CONTROLLERS:
+        raise AtlasMpcError(
+            f"unknown controller {controller!r}; available: {', '.join(CONTROLLERS)}"
+        )
+    if out_dir is not None:
+        check_run_dir(out_dir, force=force)
     raw, profile = load_reference(profile_path, frame, config)
     if controller == "washout":
         result = washout_run(config, profile)
@@ -74,7 +102,9 @@ def cue(
     metrics = run_metrics(result, config)
     out = None
     if out_dir is not None:
-        out = write_run(out_dir, result, config, raw, metrics)
+        out = write_run(
+            out_dir, result, config, raw, metrics, {"resampling": profile.resampling.to_dict()}, force=force
+        )
     return CueRun(result=result, metrics=metrics, profile=profile, config=config, out_dir=out)
 
 
@@ -128,6 +158,44 @@ def _compare_one(args: tuple) -> tuple[str, dict]:
     return stem, out
 
 
+def is_comparison_dir(d: Path) -> bool:
+    """``d`` holds an earlier ``compare`` output and nothing else: ``metrics.json``,
+    ``report.html`` and ``<profile>/<controller>/`` run directories."""
+    from atlas_mpc.runs import is_run_dir
+
+    try:
+        entries = list(d.iterdir())
+    except OSError:
+        return False
+    names = {e.name for e in entries}
+    if "metrics.json" not in names:
+        return False
+    for e in entries:
+        if e.name in ("metrics.json", "report.html"):
+            continue
+        if not e.is_dir() or e.is_symlink():
+            return False
+        subs = list(e.iterdir())
+        if not subs or not all(s.is_dir() and is_run_dir(s) for s in subs):
+            return False
+    return True
+
+
+def _worker_init() -> None:
+    """In every ``compare`` worker: die with the parent (Linux), leave Ctrl-C to it."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        PR_SET_PDEATHSIG = 1
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    except (OSError, AttributeError):  # not Linux: the parent terminates its workers
+        pass
+
+
 def compare(
     profiles: list[str | Path],
     *,
@@ -136,47 +204,82 @@ def compare(
     config: Config | None = None,
     controllers: tuple[str, ...] = CONTROLLERS,
     workers: int = 2,
+    force: bool = False,
     progress: Callable[[int, int], None] | None = None,
 ) -> Path:
     """Run every controller on every profile (profiles in parallel processes), then write
-    ``metrics.json`` and the self-contained ``report.html`` into ``out_dir``."""
-    import concurrent.futures as cf
-    import json
-    import multiprocessing as mp
-    import os
+    ``metrics.json`` and the self-contained ``report.html`` into ``out_dir``.
 
+    Every input is validated and ``out_dir`` checked before any work starts; the whole
+    output is assembled in a hidden sibling and appears only when complete. An
+    interruption (Ctrl-C, SIGTERM) stops the workers and leaves nothing behind.
+    """
+    import concurrent.futures as cf
+    import multiprocessing as mp
+
+    from atlas_mpc.outputs import dumps_json, staged_dir
     from atlas_mpc.report.html import build_report
 
     config = config or Config()
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    if not profiles:
+        raise AtlasMpcError("compare needs at least one profile")
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise AtlasMpcError(f"workers must be a positive integer (got {workers!r})")
+    bad = [c for c in controllers if c not in CONTROLLERS]
+    if bad:
+        raise AtlasMpcError(f"unknown controller {bad[0]!r}; available: {', '.join(CONTROLLERS)}")
+    stems: dict[str, str] = {}
     for p in profiles:  # validate every input before any work starts
         load_reference(p, frame, config)
-    tasks = [(str(p), frame, config, controllers, str(out)) for p in profiles]
+        stem = Path(p).stem
+        if stem in stems and stems[stem] != str(p):
+            raise AtlasMpcError(
+                f"two profiles share the name {stem!r} ({stems[stem]}, {p}); their runs "
+                "would overwrite each other"
+            )
+        stems[stem] = str(p)
+    profiles = list(dict.fromkeys(str(p) for p in profiles))
     results: dict[str, dict] = {}
-    done = 0
-    if workers > 1 and len(tasks) > 1:
-        with cf.ProcessPoolExecutor(
-            max_workers=min(workers, len(tasks)), mp_context=mp.get_context("spawn")
-        ) as ex:
-            for stem, res in ex.map(_compare_one, tasks):
+    with staged_dir(out_dir, force=force, is_previous=is_comparison_dir, kind="comparison") as tmp:
+        tasks = [(p, frame, config, controllers, str(tmp)) for p in profiles]
+        done = 0
+        if workers > 1 and len(tasks) > 1:
+            ex = cf.ProcessPoolExecutor(
+                max_workers=min(workers, len(tasks)),
+                mp_context=mp.get_context("spawn"),
+                initializer=_worker_init,
+            )
+            try:
+                for stem, res in ex.map(_compare_one, tasks):
+                    results[stem] = res
+                    done += 1
+                    if progress:
+                        progress(done, len(tasks))
+            except BaseException:
+                _stop_pool(ex)
+                raise
+            ex.shutdown(wait=True)
+        else:
+            for t in tasks:
+                stem, res = _compare_one(t)
                 results[stem] = res
                 done += 1
                 if progress:
                     progress(done, len(tasks))
-    else:
-        for t in tasks:
-            stem, res = _compare_one(t)
-            results[stem] = res
-            done += 1
-            if progress:
-                progress(done, len(tasks))
-    metrics = {stem: {c: m.to_dict() for c, (_, m) in res.items()} for stem, res in results.items()}
-    for name, text in (
-        ("metrics.json", json.dumps(metrics, indent=2) + "\n"),
-        ("report.html", build_report(results, config)),
-    ):
-        tmp = out / f".{name}.tmp"
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, out / name)
-    return out
+        metrics = {
+            stem: {c: m.to_dict() for c, (_, m) in res.items()} for stem, res in results.items()
+        }
+        (tmp / "metrics.json").write_text(dumps_json(metrics), encoding="utf-8")
+        (tmp / "report.html").write_text(build_report(results, config), encoding="utf-8")
+    return Path(out_dir)
+
+
+def _stop_pool(ex) -> None:
+    """Cancel pending work and terminate the pool's processes at once."""
+    procs = list(getattr(ex, "_processes", {}).values())
+    ex.shutdown(wait=False, cancel_futures=True)
+    for proc in procs:
+        if proc.is_alive():
+            proc.terminate()
+    for proc in procs:
+        proc.join(timeout=5)

@@ -21,7 +21,9 @@ Variables ordered stage by stage ``x_0, u_0, x_1, u_1, …, x_N``; constraints
 that stage's path constraints:
 
 * skid ``|τ_i| ≤ (1 − m) μ r_z N_i(τ)`` and contact ``N_i(τ) ≥ N_min`` (normal forces
-  of the force balance, affine in ``τ``; :mod:`atlas_mpc.platform.contact`);
+  of the force balance, affine in ``τ``; :mod:`atlas_mpc.platform.contact`), with ``μ``
+  and the mass at the low ends of their uncertainty ranges
+  (:func:`~atlas_mpc.platform.contact.worst_case_params`);
 * wheel speed ``|ω_i| ≤ ω_max`` with ``ω = J⁻¹ R(q) Ω_B`` (stages 1 … N);
 * soft tilt rate ``|Ω_B,xy − ω_ref,xy| ≤ θ̇_max + s``, ``s ≥ 0``;
 * torque bounds ``|τ_i| ≤ (1 − m) τ_max`` as variable bounds.
@@ -45,7 +47,7 @@ from atlas_mpc import _backend as Bk
 from atlas_mpc.config import Config
 from atlas_mpc.perception import VestibularModel
 from atlas_mpc.platform import AtlasPlatform
-from atlas_mpc.platform.contact import normal_force_map
+from atlas_mpc.platform.contact import normal_force_map, worst_case_params
 from atlas_mpc.rotations import quat_normalize, quat_to_rotation
 
 NQ, NW, NV, NT = 4, 3, 12, 3
@@ -266,9 +268,11 @@ def build_problem(
     N = mpc.horizon_steps
     ts = plat.torque_max
     margin = 1.0 - mpc.constraint_margin
-    N0, G_tau, _ = normal_force_map(plat, stage.platform.geometry)
+    # skid and contact limits for the worst friction and mass of their uncertainty ranges
+    design = worst_case_params(plat, mpc.friction_uncertainty, mpc.mass_uncertainty)
+    N0, G_tau, _ = normal_force_map(design, stage.platform.geometry)
     Jinv = np.linalg.inv(stage.platform.J)
-    mu_r = plat.friction_coefficient * plat.wheel_radius
+    mu_r = design.friction_coefficient * design.wheel_radius
     thr = config.perception.tilt_rate_threshold
 
     p_x0 = ca.SX.sym("x0", NX)

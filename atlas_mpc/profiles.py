@@ -13,6 +13,7 @@ y right, z down) the y and z components are negated into FLU.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import enum
 import hashlib
 import math
@@ -31,8 +32,34 @@ MAX_SPECIFIC_FORCE = 120.0
 MAX_ANGULAR_VELOCITY = 20.0
 MAX_ANGULAR_ACCELERATION = 200.0
 
-#: Directory of the profiles shipped with the repository.
-PROFILE_DIR = Path(__file__).resolve().parent.parent / "cueing_profiles"
+#: Longest profile accepted [s] (a day): a longer time column is a units error.
+MAX_DURATION = 86_400.0
+#: Largest number of samples of any grid the loader builds (resampling).
+MAX_GRID_SAMPLES = 20_000_000
+#: Anti-alias filter of :meth:`Profile.resample`: Butterworth order, and cut-off as a
+#: fraction of the control grid's Nyquist frequency.
+ANTI_ALIAS_ORDER = 4
+ANTI_ALIAS_CUTOFF = 0.8
+#: RMS of removed content above which resampling warns: the normalisers of the cueing
+#: score E (docs/design.md §5), the scale on which cueing errors are judged [m/s², rad/s].
+REMOVED_CONTENT_WARNING = {
+    **{f"f{a}": 0.17 for a in "xyz"},
+    **{f"w{a}": 0.0524 for a in "xyz"},
+}
+#: Optional columns that are angles (unwrapped before filtering, wrapped after).
+ANGLE_COLUMNS = ("phi", "theta", "psi")
+
+
+def _profile_dir() -> Path:
+    """The bundled profiles: inside the installed package (a wheel), or the repository's
+    top-level ``cueing_profiles/`` (a source checkout, an editable install)."""
+    here = Path(__file__).resolve().parent
+    installed = here / "cueing_profiles"
+    return installed if installed.is_dir() else here.parent / "cueing_profiles"
+
+
+#: Directory of the bundled profiles.
+PROFILE_DIR = _profile_dir()
 DEFAULT_PROFILE = "car_braking_emergency.csv"
 
 
@@ -71,6 +98,7 @@ class Profile:
     path: str = "<memory>"
     sha256: str = ""
     frame: Frame = Frame.FLU
+    resampling: ResampleReport | None = None
 
     @property
     def duration(self) -> float:
@@ -83,24 +111,151 @@ class Profile:
         return Path(self.path).stem
 
     def resample(self, dt: float) -> Profile:
-        """Linear interpolation onto ``t0 + k dt``, k = 0 … ⌊duration/dt⌋."""
+        """The profile on the grid ``t0 + k dt``, k = 0 … ⌊duration/dt⌋, anti-aliased.
+
+        Where the file is sampled faster than the grid, every channel is first averaged
+        exactly over cells of a fine uniform grid (the integral of the piecewise-linear
+        signal, so a short spike keeps its area), then low-passed by a zero-phase
+        Butterworth filter (:data:`ANTI_ALIAS_ORDER`, cut-off :data:`ANTI_ALIAS_CUTOFF`
+        of the grid's Nyquist frequency) and sampled on the grid: content the grid
+        cannot carry is removed instead of aliased. What was removed is measured per
+        channel (:class:`ResampleReport`); above the scale E is normalised by it is a
+        warning. A file no faster than the grid is interpolated linearly.
+
+        Raises
+        ------
+        ProfileError
+            ``dt`` is not a positive number, or the grid would be absurdly large.
+        """
+        if not (isinstance(dt, int | float) and math.isfinite(dt) and dt > 0):
+            raise ProfileError(f"resampling step must be a positive number, got {dt!r}",
+                               file=self.path)
         n = math.floor(self.duration / dt + 1e-9) + 1
+        if n > MAX_GRID_SAMPLES:
+            raise ProfileError(
+                f"{self.duration:g} s at a {dt:g} s control period is {n} steps, more than "
+                f"{MAX_GRID_SAMPLES}; shorten the profile or lengthen the period",
+                file=self.path,
+            )
         t = self.t[0] + dt * np.arange(n)
-
-        def interp(a: np.ndarray) -> np.ndarray:
-            return np.column_stack([np.interp(t, self.t, a[:, i]) for i in range(a.shape[1])])
-
-        extra = {k: np.interp(t, self.t, v) for k, v in self.extra.items()}
-        return Profile(
+        names = [*(f"f{a}" for a in "xyz"), *(f"w{a}" for a in "xyz"), *self.extra]
+        data = np.column_stack([self.f_ref, self.omega_ref, *self.extra.values()])
+        angles = [i for i, c in enumerate(names) if c in ANGLE_COLUMNS]
+        data[:, angles] = np.unwrap(data[:, angles], axis=0)
+        h_src = float(np.median(np.diff(self.t)))
+        if h_src >= dt * (1 - 1e-9) or self.t.size < 4:
+            out = np.column_stack([np.interp(t, self.t, data[:, i]) for i in range(data.shape[1])])
+            report = ResampleReport(dt=dt, source_step=h_src, cutoff_hz=None, removed_rms={})
+        else:
+            out, report = _anti_aliased(self.t, data, names, t, dt, h_src)
+        out[:, angles] = (out[:, angles] + np.pi) % (2 * np.pi) - np.pi
+        extra = {k: out[:, 6 + j] for j, k in enumerate(self.extra)}
+        return dataclasses.replace(
+            self,
             t=t,
-            f_ref=interp(self.f_ref),
-            omega_ref=interp(self.omega_ref),
+            f_ref=out[:, 0:3],
+            omega_ref=out[:, 3:6],
             extra=extra,
             metadata=dict(self.metadata),
-            path=self.path,
-            sha256=self.sha256,
-            frame=self.frame,
+            resampling=report.with_warnings(self.path),
         )
+
+
+@dataclass(frozen=True)
+class ResampleReport:
+    """What resampling onto the control grid did to a profile.
+
+    Attributes
+    ----------
+    dt : float
+        Grid step [s].
+    source_step : float
+        Median sample spacing of the file [s].
+    cutoff_hz : float or None
+        Anti-alias cut-off [Hz] (None: the file is no faster than the grid and was
+        interpolated linearly).
+    removed_rms : dict
+        RMS of the content the filter removed, per channel (SI units).
+    warnings : tuple of str
+        One line per channel whose removed content exceeds the scale E is normalised by.
+    """
+
+    dt: float
+    source_step: float
+    cutoff_hz: float | None
+    removed_rms: dict[str, float]
+    warnings: tuple[str, ...] = ()
+
+    def with_warnings(self, path: str) -> ResampleReport:
+        lines = []
+        for c, v in self.removed_rms.items():
+            thr = REMOVED_CONTENT_WARNING.get(c)
+            if thr is not None and v > thr:
+                unit = "m/s²" if c.startswith("f") else "rad/s"
+                lines.append(
+                    f"{path}: resampling to the {self.dt:g} s control grid removed content "
+                    f"above {self.cutoff_hz:.2f} Hz from {c} (RMS {v:.3g} {unit}, more than "
+                    f"the {thr:g} {unit} that E is normalised by): a vibration or spike the "
+                    "grid cannot carry was filtered out, not aliased"
+                )
+        return dataclasses.replace(self, warnings=tuple(lines))
+
+    def to_dict(self) -> dict:
+        return {
+            "dt": self.dt,
+            "source_step": self.source_step,
+            "method": (
+                "linear interpolation (file no faster than the grid)"
+                if self.cutoff_hz is None
+                else f"cell averages, zero-phase Butterworth order {ANTI_ALIAS_ORDER} "
+                f"low-pass, sampled on the grid"
+            ),
+            "cutoff_hz": self.cutoff_hz,
+            "removed_rms": dict(self.removed_rms),
+            "warnings": list(self.warnings),
+        }
+
+
+def _cumulative_integral(t: np.ndarray, x: np.ndarray, tau: np.ndarray) -> np.ndarray:
+    """``∫_{t0}^{τ} x`` of the piecewise-linear signal through ``(t, x)`` (columns)."""
+    seg = np.diff(t)
+    C = np.vstack([np.zeros((1, x.shape[1])), np.cumsum(0.5 * seg[:, None] * (x[1:] + x[:-1]),
+                                                        axis=0)])
+    i = np.clip(np.searchsorted(t, tau, side="right") - 1, 0, t.size - 2)
+    d = (tau - t[i])[:, None]
+    slope = (x[i + 1] - x[i]) / seg[i][:, None]
+    return C[i] + x[i] * d + 0.5 * slope * d**2
+
+
+def _anti_aliased(
+    t_src: np.ndarray, data: np.ndarray, names: list[str], t: np.ndarray, dt: float, h_src: float
+) -> tuple[np.ndarray, ResampleReport]:
+    from scipy.signal import butter, sosfiltfilt
+
+    m = max(1, math.ceil(dt / h_src - 1e-9))
+    span = float(t_src[-1] - t_src[0])
+    m = max(1, min(m, int(MAX_GRID_SAMPLES / max(span / dt, 1.0))))
+    h = dt / m
+    n_fine = math.floor(span / h + 1e-9) + 1
+    tf = t_src[0] + h * np.arange(n_fine)
+    lo = np.clip(tf - h / 2, t_src[0], t_src[-1])
+    hi = np.clip(tf + h / 2, t_src[0], t_src[-1])
+    fine = (_cumulative_integral(t_src, data, hi) - _cumulative_integral(t_src, data, lo)) / (
+        hi - lo
+    )[:, None]
+    cutoff = ANTI_ALIAS_CUTOFF * 0.5 / dt
+    sos = butter(ANTI_ALIAS_ORDER, cutoff, fs=1.0 / h, output="sos")
+    padlen = min(3 * (2 * len(sos) + 1), n_fine - 1)
+    low = sosfiltfilt(sos, fine, axis=0, padlen=padlen)
+    out = np.column_stack([np.interp(t, tf, low[:, i]) for i in range(data.shape[1])])
+    removed = np.sqrt(np.mean((fine - low) ** 2, axis=0))
+    report = ResampleReport(
+        dt=dt,
+        source_step=h_src,
+        cutoff_hz=cutoff,
+        removed_rms={c: float(v) for c, v in zip(names, removed, strict=True)},
+    )
+    return out, report
 
 
 def default_profile_path() -> Path:
@@ -139,7 +294,7 @@ def load_profile(
     except OSError as exc:
         raise ProfileError(f"cannot read profile: {exc.strerror}", file=str(p)) from None
     try:
-        text = raw.decode("utf-8")
+        text = raw.decode("utf-8-sig")  # a byte-order mark (spreadsheets) is dropped
     except UnicodeDecodeError:
         raise ProfileError("not a UTF-8 text file", file=str(p)) from None
 
@@ -212,6 +367,14 @@ def load_profile(
             column="t",
         )
     duration = float(t[-1] - t[0])
+    if not duration <= MAX_DURATION:
+        raise ProfileError(
+            f"time spans {duration:g} s, more than {MAX_DURATION:g} s (a day); is the time "
+            "column in seconds?",
+            file=str(p),
+            line=lines[-1],
+            column="t",
+        )
     if duration < min_duration - 1e-9:
         raise ProfileError(
             f"profile lasts {duration:.3f} s, shorter than the required "

@@ -2,7 +2,10 @@
 
 A run directory holds ``commands.csv``, ``trajectory.csv`` and ``run.json``. It is
 assembled in a hidden temporary sibling directory and renamed into place only when
-complete, so a failed or interrupted run never leaves a directory that looks done.
+complete, so a failed or interrupted run never leaves a directory that looks done; an
+existing directory is never overwritten unless it holds an earlier run and the caller
+asks for it (:mod:`atlas_mpc.outputs`). ``run.json`` is strict JSON: a non-finite
+number (an infinite time budget, the utilisation of a lost contact) is ``null``.
 """
 
 from __future__ import annotations
@@ -10,8 +13,6 @@ from __future__ import annotations
 import csv
 import json
 import os
-import shutil
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -22,6 +23,7 @@ from atlas_mpc import __version__
 from atlas_mpc.config import Config
 from atlas_mpc.errors import AtlasMpcError
 from atlas_mpc.metrics import RunMetrics
+from atlas_mpc.outputs import check_output_dir, dumps_json, staged_dir
 from atlas_mpc.profiles import Profile
 from atlas_mpc.simulation import SimulationResult
 
@@ -86,6 +88,58 @@ def _write_csv(path: Path, header: list[str], data: np.ndarray) -> None:
             w.writerow([_fmt(x) for x in row])
 
 
+#: The files of a run directory; a directory holding these and nothing else is an
+#: earlier run, which ``force=True`` may replace.
+RUN_FILES = ("commands.csv", "trajectory.csv", "run.json")
+
+
+def is_run_dir(d: Path) -> bool:
+    """``d`` holds an earlier run's files and nothing else."""
+    try:
+        names = set(os.listdir(d))
+    except OSError:
+        return False
+    return "run.json" in names and names <= set(RUN_FILES)
+
+
+def check_run_dir(out_dir: str | Path, *, force: bool = False) -> Path:
+    """Check before a run that ``out_dir`` may receive it (see :mod:`atlas_mpc.outputs`)."""
+    return check_output_dir(out_dir, force=force, is_previous=is_run_dir, kind="run")
+
+
+def fill_run_dir(
+    d: Path,
+    result: SimulationResult,
+    config: Config,
+    profile: Profile,
+    metrics: RunMetrics,
+    extra: dict[str, Any] | None = None,
+) -> None:
+    """Write the run files into the (staging) directory ``d``."""
+    _write_csv(
+        d / "commands.csv",
+        ["t", "tau_1", "tau_2", "tau_3"],
+        np.column_stack([result.t, result.tau_cmd]),
+    )
+    _write_csv(d / "trajectory.csv", TRAJECTORY_COLUMNS, trajectory_table(result))
+    run = {
+        "atlas_mpc_version": __version__,
+        "controller": result.controller,
+        "profile": {
+            "path": profile.path,
+            "sha256": profile.sha256,
+            "frame": str(profile.frame),
+            "metadata": profile.metadata,
+        },
+        "dt": result.dt,
+        "config": config.to_dict(),
+        "controller_settings": result.settings,
+        "metrics": metrics.to_dict(),
+        **(extra or {}),
+    }
+    (d / "run.json").write_text(dumps_json(run), encoding="utf-8")
+
+
 def write_run(
     out_dir: str | Path,
     result: SimulationResult,
@@ -93,56 +147,18 @@ def write_run(
     profile: Profile,
     metrics: RunMetrics,
     extra: dict[str, Any] | None = None,
+    *,
+    force: bool = False,
 ) -> Path:
-    """Write a complete run directory atomically; replaces an existing one."""
-    out = Path(out_dir)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))
-    try:
-        _write_csv(
-            tmp / "commands.csv",
-            ["t", "tau_1", "tau_2", "tau_3"],
-            np.column_stack([result.t, result.tau_cmd]),
-        )
-        _write_csv(tmp / "trajectory.csv", TRAJECTORY_COLUMNS, trajectory_table(result))
-        run = {
-            "atlas_mpc_version": __version__,
-            "controller": result.controller,
-            "profile": {
-                "path": profile.path,
-                "sha256": profile.sha256,
-                "frame": str(profile.frame),
-                "metadata": profile.metadata,
-            },
-            "dt": result.dt,
-            "config": config.to_dict(),
-            "controller_settings": result.settings,
-            "metrics": metrics.to_dict(),
-            **(extra or {}),
-        }
-        (tmp / "run.json").write_text(
-            json.dumps(run, indent=2, default=_json_default) + "\n", encoding="utf-8"
-        )
-        tmp.chmod(0o755)  # mkdtemp makes 0700 directories
-        if out.exists():
-            old = out.with_name(f".{out.name}.old-{os.getpid()}")
-            os.replace(out, old)
-            os.replace(tmp, out)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    return out
+    """Write a complete run directory atomically.
 
-
-def _json_default(o: Any) -> Any:
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, np.generic):
-        return o.item()
-    return str(o)
+    An existing ``out_dir`` must be empty, or hold an earlier run and nothing else
+    with ``force=True``; anything else raises :class:`~atlas_mpc.errors.OutputError`
+    and leaves it untouched.
+    """
+    with staged_dir(out_dir, force=force, is_previous=is_run_dir, kind="run") as tmp:
+        fill_run_dir(tmp, result, config, profile, metrics, extra)
+    return Path(out_dir)
 
 
 @dataclass(frozen=True)

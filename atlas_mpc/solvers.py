@@ -10,6 +10,7 @@ import casadi as ca
 import numpy as np
 
 from atlas_mpc.config import SolverParams
+from atlas_mpc.errors import ConfigError
 from atlas_mpc.ocp import MpcProblem
 
 #: IPOPT return statuses whose iterate is used as a solution.
@@ -45,6 +46,39 @@ class SolveResult:
     solve_time_s: float
 
 
+def _casadi_message(exc: BaseException) -> str:
+    """The last line of a CasADi error, without its source locations."""
+    text = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
+    return text.split(": ")[-1] if ".cpp:" in text else text
+
+
+def _check_linear_solver(name: str) -> None:
+    """Refuse an IPOPT linear solver that this CasADi build cannot load."""
+    if name == "mumps":  # always built in
+        return
+    x = ca.SX.sym("x")
+    opts = {
+        "ipopt.linear_solver": name,
+        "ipopt.print_level": 0,
+        "ipopt.sb": "yes",
+        "print_time": False,
+        "error_on_fail": False,
+    }
+    try:
+        probe = ca.nlpsol("atlas_mpc_probe", "ipopt", {"x": x, "f": x**2}, opts)
+        probe(x0=1.0)
+        ok = probe.stats().get("return_status") == "Solve_Succeeded"
+    except RuntimeError:
+        ok = False
+    if not ok:
+        raise ConfigError(
+            "IPOPT cannot load this linear solver in this CasADi build (mumps and spral "
+            "ship with it; the HSL and Pardiso solvers need their libraries installed)",
+            field="solver.linear_solver",
+            value=name,
+        )
+
+
 class NlpSolver:
     """A CasADi ``nlpsol`` built once for a problem; :meth:`solve` many times."""
 
@@ -69,7 +103,13 @@ class NlpSolver:
         if math.isfinite(params.time_budget_ms):
             opts["ipopt.max_wall_time"] = params.time_budget_ms / 1e3
         nlp = {"x": problem.w, "p": problem.p, "f": problem.f, "g": problem.g}
-        self._solver = ca.nlpsol("atlas_mpc", "ipopt", nlp, opts)
+        _check_linear_solver(params.linear_solver)
+        try:
+            self._solver = ca.nlpsol("atlas_mpc", "ipopt", nlp, opts)
+        except RuntimeError as exc:
+            raise ConfigError(
+                f"IPOPT refused the solver settings: {_casadi_message(exc)}", field="solver"
+            ) from None
 
     def solve(
         self,

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from helpers import fast_config, roll_step_profile
 
-from atlas_mpc.config import SolverParams
+from atlas_mpc.config import SimulationParams, SolverParams
 from atlas_mpc.controllers.mpc import MpcController
 from atlas_mpc.jobs import cue, replay
 from atlas_mpc.metrics import run_metrics
@@ -90,8 +90,8 @@ def test_problem_is_inspectable():
 def test_hard_profile_activates_limits_without_plant_violations():
     """A roll-rate step beyond the wheels' friction capacity drives the commands onto the
     skid limit (utilisation at the 2 % margin), and the plant sees no skid, torque,
-    contact or wheel-speed violation."""
-    cfg = fast_config(10)
+    contact or wheel-speed violation (contact assumed known exactly here)."""
+    cfg = fast_config(10, friction_uncertainty=0.0, mass_uncertainty=0.0)
     prof = roll_step_profile()
     result = simulate(cfg, prof, MpcController(cfg, prof))
     m = run_metrics(result, cfg)
@@ -99,6 +99,25 @@ def test_hard_profile_activates_limits_without_plant_violations():
     assert m.peak_skid_utilisation <= 1.0
     assert m.violations == 0 and m.fallbacks == 0
     assert np.max(result.omega_B[:, 0]) > 1.5  # the sphere really rolls
+
+
+@pytest.mark.parametrize("friction_scale,mass_scale", [(0.8, 1.0), (1.0, 0.8), (0.8, 0.8)])
+def test_uncertainty_ranges_keep_a_weaker_contact_from_skidding(friction_scale, mass_scale):
+    """With the true friction or mass 20 % below nominal, the controller that assumes
+    the nominal contact drives the plant into skids on a roll step beyond the friction
+    capacity, and the one whose limits hold over ±20 % (the default) does not; its peak
+    utilisation of the true skid limit stays below 1."""
+    sim = SimulationParams(friction_scale=friction_scale, mass_scale=mass_scale)
+    prof = roll_step_profile()
+    naive = dataclasses.replace(
+        fast_config(10, friction_uncertainty=0.0, mass_uncertainty=0.0), simulation=sim
+    )
+    robust = dataclasses.replace(fast_config(10), simulation=sim)
+    m_naive = run_metrics(simulate(naive, prof, MpcController(naive, prof)), naive)
+    m_robust = run_metrics(simulate(robust, prof, MpcController(robust, prof)), robust)
+    assert m_naive.skid_events > 0
+    assert m_robust.violations == 0
+    assert m_robust.peak_skid_utilisation < 1.0
 
 
 def test_plant_punishes_a_command_beyond_friction():

@@ -8,8 +8,9 @@ rotation vector in B, body rates), input ``τ`` (3 wheel torques):
 discretised with zero-order hold at the control period; the gain comes from
 python-control's ``dlqr`` with Bryson weights. Away from upright the feedback moment
 is rotated with the current attitude (exact at rest). The inverse-dynamics torque of
-the reference motion is fed forward, and the sum is scaled into the torque, skid and
-contact limits; every scaled step is counted (``limited``).
+the reference motion is fed forward, and the sum passes the shared safety layer
+(:mod:`atlas_mpc.controllers.safety`: torque, skid, contact, wheel speed); every
+changed step is counted (``limited``).
 """
 
 from __future__ import annotations
@@ -21,9 +22,9 @@ import numpy as np
 
 from atlas_mpc.config import Config
 from atlas_mpc.controllers.base import ControlStep
+from atlas_mpc.controllers.safety import SafetyCheck
 from atlas_mpc.controllers.washout import WashoutTrajectory, washout_trajectory
 from atlas_mpc.platform import AtlasPlatform
-from atlas_mpc.platform.contact import feasible_torque_scale
 from atlas_mpc.profiles import Profile
 from atlas_mpc.rotations import (
     quat_conjugate,
@@ -64,6 +65,7 @@ class LqrController:
         self.config = config
         self.model = AtlasPlatform(config.platform, config.mpc.kinematics)
         self.K, _ = lqr_gain(config)
+        self.safety = SafetyCheck(config)
         self.reference: WashoutTrajectory = washout_trajectory(config, profile)
 
     def reset(self, q: np.ndarray, omega_B: np.ndarray) -> None:
@@ -92,13 +94,10 @@ class LqrController:
         tau = np.linalg.solve(T, R @ (T @ tau_fb_rest))
         if self.config.lqr.feedforward:
             tau = tau + self.model.inverse_dynamics(q_d, R_d @ w_d, R_d @ a_d)
-        s = feasible_torque_scale(
-            self.config.platform, self.model.geometry, tau, margin=self.config.mpc.constraint_margin
-        )
-        limited = s < 1.0 - 1e-9
+        safe = self.safety.check(q, omega_B, tau)
         return ControlStep(
-            tau=s * tau,
+            tau=safe.tau,
             step_time_ms=1e3 * (time.perf_counter() - t0),
-            status="saturated" if limited else "ok",
-            limited=limited,
+            status=f"limited ({safe.reason})" if safe.limited else "ok",
+            limited=safe.limited,
         )

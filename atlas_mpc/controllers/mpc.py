@@ -8,9 +8,15 @@ Per step ``k``:
    ``hold`` holds the current raw reference over the horizon and propagates the
    reference's vestibular state (what a real-time system can know).
 3. Solve from the shifted previous solution (primal and dual warm start).
-4. Check the first torque against the torque, skid and contact limits at the current
-   state. On solver failure use the shifted previous plan; scale any command that
-   would break a limit down until it meets them. Nothing unchecked is sent.
+4. Use the first torque of the solution only if the solve succeeded, was on time and
+   every number it returned is finite; otherwise (an exception, a failure status,
+   non-finite values, over the time budget) fall back: follow the last accepted plan
+   for a few steps, then brake the sphere to rest, and warm-start the next solve
+   cleanly. Every fallback is counted.
+5. Pass the command through the shared safety layer
+   (:class:`~atlas_mpc.controllers.safety.SafetyCheck`: torque, skid, contact and
+   wheel speed, for the worst friction and mass of their uncertainty ranges).
+   Nothing unchecked is sent.
 """
 
 from __future__ import annotations
@@ -22,13 +28,13 @@ import numpy as np
 
 from atlas_mpc.config import Config, Preview
 from atlas_mpc.controllers.base import ControlStep
+from atlas_mpc.controllers.safety import SafeCommand, SafetyCheck
 from atlas_mpc.ocp import NX, SL_TPREV, SL_V, MpcProblem, build_problem, rest_state
-from atlas_mpc.platform.contact import feasible_torque_scale
 from atlas_mpc.profiles import Profile
 from atlas_mpc.solvers import NlpSolver, RtiSolver, SolveResult, make_solver
 
-#: Relative tolerance on limits when checking a solver's command before sending it.
-LIMIT_CHECK_TOL = 1e-6
+#: Unusable solves in a row after which the warm start is rebuilt from the measured state.
+RESTART_AFTER_FAILURES = 3
 
 
 @dataclass(frozen=True, eq=False)
@@ -91,7 +97,7 @@ class MpcController:
         self.solver = solver or make_solver(self.problem, config.solver)
         u_ref = np.hstack([profile.f_ref, profile.omega_ref])
         self.preview = ReferencePreview(self.problem, u_ref, config.mpc.preview)
-        self._geometry = self.problem.stage.platform.geometry
+        self.safety = SafetyCheck(config)
         self.reset(np.array([1.0, 0, 0, 0]), np.zeros(3))
 
     def reset(self, q: np.ndarray, omega_B: np.ndarray) -> None:
@@ -105,6 +111,9 @@ class MpcController:
         self._lam_g: np.ndarray | None = None
         self._lam_w: np.ndarray | None = None
         self._plan: np.ndarray | None = None  # torques of the last accepted plan (N, 3)
+        self._plan_age = 0  # steps since that plan was computed
+        self._failures = 0  # unusable solves in a row
+        self._started = False  # a solve has been accepted (the start-up is over)
         self.last_solution: SolveResult | None = None
 
     def settings(self) -> dict:
@@ -136,53 +145,98 @@ class MpcController:
         x0 = self.state_vector(q, omega_B)
         y_ref, w_ref = self.preview.window(k)
         p = pr.pack_parameters(x0, y_ref, w_ref)
+        start_up = self._w is None and not self._started
         if self._w is None:
             w0 = pr.initial_guess(x0)
         else:
             w0 = self._w.copy()
             w0[pr.x_index[0]] = p[:NX]  # the packed (scaled) initial state
-        res = self.solver.solve(p, w0, self._lam_g, self._lam_w)
+        res = self._solve(p, w0)
         self.last_solution = res
-        fallback = False
         # the first step is the start-up solve (not under the real-time budget)
         over_budget = (
-            self._w is not None and 1e3 * res.solve_time_s > self.config.solver.time_budget_ms
+            not start_up and 1e3 * res.solve_time_s > self.config.solver.time_budget_ms
         )
-        if res.success and not over_budget:
-            _, taus = pr.unpack(res.w)
-            tau = taus[0]
-            self._plan = taus
+        usable = res.success and not over_budget and _finite(res)
+        taus = pr.unpack(res.w)[1] if usable else None
+        if taus is not None and not np.all(np.isfinite(taus)):
+            usable = False
+        status = res.status
+        if usable:
+            tau_req = taus[0]
+            self._plan, self._plan_age = taus, 0
+            self._failures = 0
             self._w, self._lam_g, self._lam_w = pr.shift(res.w), res.lam_g, res.lam_w
+            self._started = True
+            safe = self.safety.check(q, omega_B, tau_req)
         else:
-            fallback = True
-            if self._plan is not None and self._plan.shape[0] > 1:
-                self._plan = np.vstack([self._plan[1:], self._plan[-1:]])
-                tau = self._plan[0]
-            else:
-                tau = np.zeros(3)
-            if self._w is not None:
-                self._w = pr.shift(self._w)
-            self._lam_g = self._lam_w = None
-        tau, limited = self._enforce_limits(tau)
-        self._tau_prev = tau
-        self._last = (x0, tau)
+            safe = self._fallback(x0, q, omega_B)
+            if over_budget:
+                status += " (over budget)"
+            elif res.success:
+                status += " (non-finite solution)"
+        self._tau_prev = safe.tau
+        self._last = (x0, safe.tau)
         return ControlStep(
-            tau=tau,
+            tau=safe.tau,
             step_time_ms=1e3 * (time.perf_counter() - t0),
-            success=res.success,
-            status=res.status,
+            success=res.success and _finite(res),
+            status=status if not safe.reason else f"{status}; {safe.reason}",
             iterations=res.iterations,
-            fallback=fallback,
-            limited=limited,
+            fallback=not usable,
+            limited=safe.limited,
             over_budget=over_budget,
         )
 
-    def _enforce_limits(self, tau: np.ndarray) -> tuple[np.ndarray, bool]:
-        """Scale ``tau`` into the torque, skid and contact limits (with the MPC margin)."""
-        tau = np.where(np.isfinite(tau), tau, 0.0)
-        s = feasible_torque_scale(
-            self.config.platform, self._geometry, tau, margin=self.config.mpc.constraint_margin
+    def _solve(self, p: np.ndarray, w0: np.ndarray) -> SolveResult:
+        """The solver's result; any exception it raises becomes a failed result."""
+        t0 = time.perf_counter()
+        try:
+            return self.solver.solve(p, w0, self._lam_g, self._lam_w)
+        except Exception as exc:  # noqa: BLE001 - solver trouble never ends a run
+            return SolveResult(
+                w=np.asarray(w0, float),
+                lam_g=np.zeros(self.problem.g.numel()),
+                lam_w=np.zeros(self.problem.w.numel()),
+                cost=float("nan"),
+                success=False,
+                status=f"exception: {type(exc).__name__}: {exc}"[:300],
+                iterations=0,
+                solve_time_s=time.perf_counter() - t0,
+            )
+
+    def _fallback(self, x0: np.ndarray, q: np.ndarray, omega_B: np.ndarray) -> SafeCommand:
+        """The command when the solve is not used (failed, late, non-finite).
+
+        The last accepted plan is followed for at most ``mpc.fallback_plan_steps``
+        steps, then the brake to rest; either is checked by the safety layer. The warm
+        start is the shifted last accepted solution; after
+        :data:`RESTART_AFTER_FAILURES` failures in a row it is rebuilt from the measured
+        state (zero multipliers), so a poisoned iterate can never persist.
+        """
+        pr = self.problem
+        self._failures += 1
+        self._plan_age += 1
+        if self._failures >= RESTART_AFTER_FAILURES or self._w is None:
+            self._w = pr.initial_guess(x0)
+            self._lam_g = np.zeros(pr.g.numel())
+            self._lam_w = np.zeros(pr.w.numel())
+        else:
+            self._w = pr.shift(self._w)
+        plan_ok = (
+            self._plan is not None
+            and self._plan_age < self._plan.shape[0]
+            and self._plan_age <= self.config.mpc.fallback_plan_steps
         )
-        if s >= 1.0 - LIMIT_CHECK_TOL:
-            return tau, False
-        return s * tau, True
+        if plan_ok:
+            return self.safety.check(q, omega_B, self._plan[self._plan_age])
+        return self.safety.brake(q, omega_B)
+
+
+def _finite(res: SolveResult) -> bool:
+    """Every number of a solver result is finite."""
+    return bool(
+        np.all(np.isfinite(res.w))
+        and np.all(np.isfinite(res.lam_g))
+        and np.all(np.isfinite(res.lam_w))
+    )

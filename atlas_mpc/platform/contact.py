@@ -112,3 +112,25 @@ def feasible_torque_scale(
         if dN[i] < 0:  # N0 + s dN ≥ N_min
             s = min(s, (N0[i] - p.normal_force_min) / -dN[i])
     return float(max(0.0, min(1.0, s)))
+
+
+def worst_case_params(
+    p: PlatformParams, friction_uncertainty: float, mass_uncertainty: float
+) -> PlatformParams:
+    """The parameters the limits are designed for when ``μ`` and ``m`` are uncertain.
+
+    The true friction coefficient and mass may lie anywhere in
+    ``μ (1 ± friction_uncertainty)`` and ``m (1 ± mass_uncertainty)``. Every skid
+    limit ``|τ_k| ≤ μ r_z N_k`` tightens as ``μ`` falls, and with the gantry still
+    every normal force ``N_k = N0_k(m) + G τ`` falls with ``m`` (``N0 ∝ m g + P``; ``G``
+    does not depend on ``m``), so the lower ends of both ranges bound the limits from
+    the safe side: a command meeting them meets the limits of every platform in the
+    ranges.
+    """
+    import dataclasses
+
+    return dataclasses.replace(
+        p,
+        friction_coefficient=p.friction_coefficient * (1.0 - friction_uncertainty),
+        mass=p.mass * (1.0 - mass_uncertainty),
+    )
