@@ -56,7 +56,7 @@ def _cmd_cue(args: argparse.Namespace) -> int:
     import dataclasses
 
     from atlas_mpc.config import load_config
-    from atlas_mpc.jobs import cue
+    from atlas_mpc.jobs import cue, default_run_dir
     from atlas_mpc.report.summary import format_run_summary
 
     config = load_config(args.config)
@@ -68,12 +68,14 @@ def _cmd_cue(args: argparse.Namespace) -> int:
         config = dataclasses.replace(
             config, mpc=dataclasses.replace(config.mpc, preview=args.preview)
         )
+    out = args.out if args.out is not None else default_run_dir(args.profile, args.controller)
     run = cue(
         args.profile,
         frame=args.frame,
         config=config,
         controller=args.controller,
-        out_dir=args.out,
+        out_dir=out,
+        force=args.force,
         progress=ProgressBar(f"cue {args.controller}"),
     )
     print(format_run_summary(run))
@@ -90,6 +92,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         frame=args.frame,
         config=load_config(args.config),
         workers=args.workers,
+        force=args.force,
         progress=ProgressBar("compare"),
     )
     print(f"wrote {out}/metrics.json, {out}/report.html and one run per profile/controller")
@@ -231,8 +234,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--out",
         metavar="DIR",
-        default="runs/latest",
-        help="output run directory (default: runs/latest)",
+        help="output run directory (default: a new runs/<profile>_<controller>_<time>)",
+    )
+    p.add_argument(
+        "--force", action="store_true", help="replace an earlier run found in --out (only that)"
     )
     p.set_defaults(func=_cmd_cue)
 
@@ -241,7 +246,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frame", choices=["flu", "frd"], default="flu")
     p.add_argument("--config", metavar="FILE", help="TOML configuration file")
     p.add_argument("--out", metavar="DIR", required=True, help="output directory")
-    p.add_argument("--workers", type=int, default=2, help="parallel processes (profiles)")
+    p.add_argument(
+        "--workers", type=_positive_int, default=2, help="parallel processes (profiles)"
+    )
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="replace an earlier comparison found in --out (only that)",
+    )
     p.set_defaults(func=_cmd_compare)
 
     p = sub.add_parser(
@@ -267,8 +279,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--space", required=True, metavar="FILE", help="search-space TOML")
     p.add_argument("--profiles", required=True, nargs="+", help="profiles every trial runs")
     p.add_argument("--out", required=True, metavar="DIR", help="study directory (resumable)")
-    p.add_argument("--trials", type=int, default=40, help="trials to evaluate in total")
-    p.add_argument("--workers", type=int, default=2, help="trials in parallel")
+    p.add_argument("--trials", type=_positive_int, default=40, help="trials to evaluate in total")
+    p.add_argument("--workers", type=_positive_int, default=2, help="trials in parallel")
     p.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler, tcp://HOST:PORT")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--sampler", choices=SAMPLERS, help="default: the space file's (nsga2)")
@@ -296,9 +308,47 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {v}")
+    return v
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread so that every ``finally`` runs (staging
+    directories are removed, workers stopped) before the process exits."""
+
+
+def _on_sigterm(signum, _frame) -> None:
+    raise Terminated(signum)
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """Warnings as one line each on stderr (no source lines)."""
+    print(f"atlas-mpc: warning: {message}", file=sys.stderr if file is None else file)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``atlas-mpc`` console script."""
+    """Entry point of the ``atlas-mpc`` console script.
+
+    Exit codes: 0 success, 1 a check failed, 2 an input was refused (one line on
+    stderr naming the file, line, field or value), 3 an internal error (one line;
+    ``ATLAS_MPC_DEBUG=1`` shows the traceback), 130/143 interrupted (SIGINT/SIGTERM).
+    """
+    import os
+    import signal
+    import warnings
+
     args = build_parser().parse_args(argv)
+    warnings.showwarning = _show_warning
+    try:
+        previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    except ValueError:  # not the main thread (embedded use)
+        previous = None
     try:
         return args.func(args)
     except AtlasMpcError as exc:
@@ -307,9 +357,27 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ImportError as exc:  # an optional extra is missing; the message names it
         print(f"atlas-mpc {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except Terminated:
+        print("atlas-mpc: terminated; nothing half-written was left behind", file=sys.stderr)
+        return 143
     except KeyboardInterrupt:
-        print("atlas-mpc: interrupted", file=sys.stderr)
+        print("atlas-mpc: interrupted; nothing half-written was left behind", file=sys.stderr)
         return 130
+    except MemoryError:
+        print(f"atlas-mpc {args.command}: error: out of memory", file=sys.stderr)
+        return 2
+    except Exception as exc:  # noqa: BLE001 - no traceback for a user, ever
+        if os.environ.get("ATLAS_MPC_DEBUG"):
+            raise
+        print(
+            f"atlas-mpc {args.command}: internal error: {type(exc).__name__}: {exc} "
+            "(please report it; ATLAS_MPC_DEBUG=1 shows the traceback)",
+            file=sys.stderr,
+        )
+        return 3
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -248,7 +248,9 @@ def _anti_aliased(
     padlen = min(3 * (2 * len(sos) + 1), n_fine - 1)
     low = sosfiltfilt(sos, fine, axis=0, padlen=padlen)
     out = np.column_stack([np.interp(t, tf, low[:, i]) for i in range(data.shape[1])])
-    removed = np.sqrt(np.mean((fine - low) ** 2, axis=0))
+    # what the grid loses: the file's own samples (interpolated) less the low-passed signal
+    samples = np.column_stack([np.interp(tf, t_src, data[:, i]) for i in range(data.shape[1])])
+    removed = np.sqrt(np.mean((samples - low) ** 2, axis=0))
     report = ResampleReport(
         dt=dt,
         source_step=h_src,
