@@ -2,7 +2,7 @@
 
 The package turns vehicle-simulation acceleration profiles (specific force and
 angular velocity, vehicle FLU body axes) into wheel torque commands for the Atlas
-sphere. See ``README.md`` and ``DESIGN.md`` (shared) for frames and equations.
+sphere. See ``README.md`` and ``docs/design.md`` for frames and equations.
 """
 
 from importlib.metadata import PackageNotFoundError, version

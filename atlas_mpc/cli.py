@@ -202,6 +202,13 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     return 1
 
 
+def _cmd_defaults(args: argparse.Namespace) -> int:
+    from atlas_mpc.config import DEFAULTS_TOML
+
+    sys.stdout.write(DEFAULTS_TOML.read_text(encoding="utf-8"))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``atlas-mpc`` argument parser."""
     parser = argparse.ArgumentParser(
@@ -214,6 +221,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", metavar="FILE", help="TOML configuration file")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_cmd_inspect)
+
+    p = sub.add_parser(
+        "defaults", help="print the default configuration (every key) as TOML, to start from"
+    )
+    p.set_defaults(func=_cmd_defaults)
 
     p = sub.add_parser("cue", help="turn a vehicle profile into wheel torque commands")
     p.add_argument("profile", nargs="?", help="profile CSV (default: a bundled braking profile)")

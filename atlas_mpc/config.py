@@ -6,7 +6,7 @@ SI units inside (radians, kg, m, N, N·m, s). Variants are made with
 :func:`load_config`; unknown tables or keys are refused, and every error names the
 file, the field and the value.
 
-TOML layout (every table and key optional, defaults from DESIGN.md §6)::
+TOML layout (every table and key optional, defaults from docs/design.md §6)::
 
     [platform]
     sphere_radius = 1.45        # [m]
@@ -92,7 +92,7 @@ def _inertia(name: str, value: Any) -> tuple[tuple[float, ...], ...]:
 
 @dataclass(frozen=True)
 class PlatformParams:
-    """Physical parameters of the Atlas sphere, wheels and motors (DESIGN.md §6).
+    """Physical parameters of the Atlas sphere, wheels and motors (docs/design.md §6).
 
     Attributes
     ----------
@@ -210,7 +210,7 @@ class PlatformParams:
         return np.array(self.head_offset, dtype=float)
 
     def to_dict(self) -> dict[str, Any]:
-        """Parameters under the DESIGN.md §6 names, SI units (angles in radians)."""
+        """Parameters under the docs/design.md §6 names, SI units (angles in radians)."""
         return {
             "sphere_radius": self.sphere_radius,
             "wheel_radius": self.wheel_radius,
@@ -289,7 +289,7 @@ class Preview(enum.StrEnum):
 
 @dataclass(frozen=True)
 class PerceptionParams:
-    """Vestibular models and perception thresholds (DESIGN.md §5).
+    """Vestibular models and perception thresholds (docs/design.md §5).
 
     Semicircular canals ``ω̂/ω = K_c τ_a τ_l s² / ((1 + τ_l s)(1 + τ_a s))``; otoliths
     ``f̂/f = K_o (1 + τ_n s) / ((1 + τ_1 s)(1 + τ_2 s))``, per axis.
@@ -546,7 +546,7 @@ class SimulationParams:
 
 @dataclass(frozen=True)
 class WashoutParams:
-    """Classical washout (Reid & Nahon structure), per DESIGN.md §5 thresholds.
+    """Classical washout (Reid & Nahon structure), per docs/design.md §5 thresholds.
 
     Rotational channel: first-order high-pass ``s/(s + ω_r)`` on the body rates.
     Tilt coordination: second-order low-pass ``ω_t²/(s² + 2 ζ_t ω_t s + ω_t²)`` on the
@@ -684,6 +684,10 @@ def config_from_dict(data: Mapping[str, Any], *, file: str | None = None, base: 
         raise exc.with_file(file) if file else exc from None
 
 
+#: Every key at its default, shipped with the package (``atlas-mpc defaults`` prints it).
+DEFAULTS_TOML = Path(__file__).resolve().parent / "data" / "defaults.toml"
+
+
 def load_config(path: str | Path | None, base: Any = None) -> Any:
     """Read a TOML configuration file; ``None`` gives the defaults.
 
@@ -698,7 +702,8 @@ def load_config(path: str | Path | None, base: Any = None) -> Any:
     try:
         raw = p.read_bytes()
     except OSError as exc:
-        raise ConfigError(f"cannot read configuration file: {exc.strerror}", file=str(p)) from None
+        reason = "it is a directory" if p.is_dir() else exc.strerror
+        raise ConfigError(f"cannot read configuration file: {reason}", file=str(p)) from None
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:

@@ -12,7 +12,7 @@ from atlas_mpc.platform import AtlasPlatform
 
 
 def platform_summary(config: Config) -> dict[str, Any]:
-    """Parameters (DESIGN.md §6 names, SI) and derived quantities as JSON-ready data."""
+    """Parameters (docs/design.md §6 names, SI) and derived quantities as JSON-ready data."""
     model = AtlasPlatform(config.platform)
     g = model.geometry
     p = config.platform

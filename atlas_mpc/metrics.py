@@ -1,6 +1,6 @@
 """Per-run numbers: the headline cueing score E, RMSEs, correlations, limits, timing.
 
-The score ``E`` (DESIGN.md §5) is computed here and only here:
+The score ``E`` (docs/design.md §5) is computed here and only here:
 
     E = RMSE(f̂ − f̂_ref) / 0.17 m/s² + RMSE(ω̂ − ω̂_ref) / 0.0524 rad/s,
 

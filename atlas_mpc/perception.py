@@ -1,4 +1,4 @@
-"""Human vestibular perception models (DESIGN.md §5), built with python-control.
+"""Human vestibular perception models (docs/design.md §5), built with python-control.
 
 Per axis, the Reid & Nahon form of the Young–Oman models:
 

@@ -1,4 +1,4 @@
-"""Cueing-profile loader (DESIGN.md §7): parsing, validation, frames, resampling.
+"""Cueing-profile loader (docs/design.md §7): parsing, validation, frames, resampling.
 
 A profile is a CSV file with a header row; lines starting with ``#`` are comments or
 ``# key: value`` metadata. Required columns: ``t`` [s] (strictly increasing),
@@ -273,7 +273,7 @@ def load_profile(
     Parameters
     ----------
     path
-        CSV file (DESIGN.md §7).
+        CSV file (docs/design.md §7).
     frame
         ``"flu"`` or ``"frd"`` (y and z negated on reading).
     min_duration

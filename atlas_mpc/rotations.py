@@ -1,6 +1,6 @@
 """Quaternions, rotation matrices and Euler angles, for NumPy and CasADi alike.
 
-Conventions (DESIGN.md §1): the unit quaternion ``q = [w, x, y, z]`` (scalar first)
+Conventions (docs/design.md §1): the unit quaternion ``q = [w, x, y, z]`` (scalar first)
 maps body-frame vectors into the global frame, ``v_G = R(q) v_B``; its kinematics
 are ``q̇ = ½ q ⊗ [0, Ω_B]``. Euler angles follow the paper's eq 16–17,
 ``R = R_Z(Θ_Z) R_Y(Θ_Y) R_X(Θ_X)`` (roll X, then pitch Y, then yaw Z, about fixed

@@ -1,4 +1,4 @@
-"""Run directories (DESIGN.md §7): written atomically, read back for replay and reports.
+"""Run directories (docs/design.md §7): written atomically, read back for replay and reports.
 
 A run directory holds ``commands.csv``, ``trajectory.csv`` and ``run.json``. It is
 assembled in a hidden temporary sibling directory and renamed into place only when

@@ -1,6 +1,6 @@
 """The plant and the closed loop.
 
-The plant integrates the exact dynamics (exact kinematics, DESIGN.md §3) with
+The plant integrates the exact dynamics (exact kinematics, docs/design.md §3) with
 scipy's adaptive ``solve_ivp`` over each control period, independently of the
 controller's discretisation, with the nominal parameters scaled by the configured
 mismatch. Wheel torques are held over the period (zero-order hold).

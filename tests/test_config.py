@@ -12,7 +12,7 @@ from atlas_mpc.errors import ConfigError
 
 
 def test_defaults_match_design(params):
-    """The defaults are DESIGN.md §6's table, in SI units."""
+    """The defaults are docs/design.md §6's table, in SI units."""
     assert params.sphere_radius == 1.45 and params.wheel_radius == 0.15
     assert params.alpha == pytest.approx(math.radians(40))
     assert params.beta == pytest.approx((0.0, math.radians(120), math.radians(240)))

@@ -610,3 +610,15 @@ def test_errors_are_atlas_errors():
     from atlas_mpc.errors import OutputError
 
     assert issubclass(OutputError, AtlasMpcError)
+
+
+def test_shipped_defaults_file_is_the_default_configuration(capsys, tmp_path):
+    """The defaults TOML shipped in the package names every key and loads to exactly the
+    default configuration; `atlas-mpc defaults` prints it."""
+    from atlas_mpc.config import DEFAULTS_TOML
+
+    assert load_config(DEFAULTS_TOML) == Config()
+    assert main(["defaults"]) == 0
+    out = tmp_path / "mine.toml"
+    out.write_text(capsys.readouterr().out)
+    assert load_config(out) == Config()

@@ -31,7 +31,7 @@ class AtlasPlatform:
     Parameters
     ----------
     params
-        Physical parameters (DESIGN.md §6).
+        Physical parameters (docs/design.md §6).
     kinematics
         ``"exact"`` (default) or the paper's ``"superposition"`` Jacobian.
     """
@@ -82,7 +82,7 @@ class AtlasPlatform:
 
     # Contact --------------------------------------------------------------
     def normal_forces(self, tau: Any, accel_centre_G: Any = None) -> Any:
-        """Normal forces ``N_k`` [N] (DESIGN.md §4)."""
+        """Normal forces ``N_k`` [N] (docs/design.md §4)."""
         return contact.normal_forces(self.params, self.geometry, tau, accel_centre_G)
 
     def skid_torque_limits(self, tau: Any, accel_centre_G: Any = None) -> Any:
@@ -97,7 +97,7 @@ class AtlasPlatform:
     def specific_force_head(
         self, q: Any, omega_B: Any, alpha_B: Any, accel_centre_G: Any = None
     ) -> Any:
-        """Specific force at the head in B [m/s²] (DESIGN.md §5).
+        """Specific force at the head in B [m/s²] (docs/design.md §5).
 
         ``f_B = R(q)ᵀ (a_c − g_G) + Λ_B × r_h + Ω_B × (Ω_B × r_h)``.
         """

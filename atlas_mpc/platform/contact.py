@@ -1,4 +1,4 @@
-"""Contact forces and the limits they impose (DESIGN.md §4).
+"""Contact forces and the limits they impose (docs/design.md §4).
 
 Traction on the sphere at contact k is ``F_k y_k`` with ``F_k = −τ_k / r_z``
 (massless wheels). Normal forces ``N_k`` act along ``n_k = −R_k/‖R‖``. The force

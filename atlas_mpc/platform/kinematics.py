@@ -1,4 +1,4 @@
-"""Wheel–sphere kinematics of the Atlas platform (paper eq 1–13, DESIGN.md §2).
+"""Wheel–sphere kinematics of the Atlas platform (paper eq 1–13, docs/design.md §2).
 
 Two Jacobians map wheel speeds ω [rad/s] to the sphere's angular velocity in the
 global frame, ``Ω_G = J ω``:
@@ -66,7 +66,7 @@ class WheelGeometry:
 
     @classmethod
     def from_params(cls, p: PlatformParams) -> WheelGeometry:
-        """Compute the geometry of DESIGN.md §1 from the platform parameters."""
+        """Compute the geometry of docs/design.md §1 from the platform parameters."""
         b = np.asarray(p.beta)
         cb, sb = np.cos(b), np.sin(b)
         ca_, sa = np.cos(p.alpha), np.sin(p.alpha)

@@ -1,4 +1,4 @@
-"""Write a cueing profile CSV (DESIGN.md §7) with ``#`` metadata lines, atomically."""
+"""Write a cueing profile CSV (docs/design.md §7) with ``#`` metadata lines, atomically."""
 
 from __future__ import annotations
 

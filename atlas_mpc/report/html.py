@@ -44,7 +44,7 @@ def build_report(
         "<style>body{font-family:sans-serif;margin:2em}table{border-collapse:collapse}"
         "td,th{border:1px solid #999;padding:4px 8px;text-align:right}img{max-width:100%}"
         "</style></head><body><h1>atlas_mpc: controller comparison</h1>",
-        "<p>E: threshold-normalised perceived-motion error (DESIGN.md §5), lower is better. "
+        "<p>E: threshold-normalised perceived-motion error (docs/design.md §5), lower is better. "
         "Violations: plant-side skid, torque, contact and wheel-speed events (wheel-steps). "
         "Limited: steps whose command was scaled into the limits.</p>",
         "<table><tr><th>profile</th><th>controller</th><th>E</th><th>RMSE f̂ [m/s²]</th>"
