@@ -258,9 +258,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frame", choices=["flu", "frd"], default="flu")
     p.add_argument("--config", metavar="FILE", help="TOML configuration file")
     p.add_argument("--out", metavar="DIR", required=True, help="output directory")
-    p.add_argument(
-        "--workers", type=_positive_int, default=2, help="parallel processes (profiles)"
-    )
+    p.add_argument("--workers", type=_positive_int, default=2, help="parallel processes (profiles)")
     p.add_argument(
         "--force",
         action="store_true",
@@ -378,7 +376,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except MemoryError:
         print(f"atlas-mpc {args.command}: error: out of memory", file=sys.stderr)
         return 2
-    except Exception as exc:  # noqa: BLE001 - no traceback for a user, ever
+    except Exception as exc:
         if os.environ.get("ATLAS_MPC_DEBUG"):
             raise
         print(

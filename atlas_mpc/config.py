@@ -370,7 +370,9 @@ class MpcParams:
                 value=self.horizon_steps,
             )
         if self.rk4_substeps > 50:
-            raise ConfigError("must be at most 50", field=p + "rk4_substeps", value=self.rk4_substeps)
+            raise ConfigError(
+                "must be at most 50", field=p + "rk4_substeps", value=self.rk4_substeps
+            )
         try:
             object.__setattr__(self, "preview", Preview(self.preview))
         except ValueError:
@@ -488,7 +490,9 @@ class SolverParams:
                 value=self.linear_solver,
             )
         if self.max_iter > 100_000:
-            raise ConfigError("must be at most 100000", field="solver.max_iter", value=self.max_iter)
+            raise ConfigError(
+                "must be at most 100000", field="solver.max_iter", value=self.max_iter
+            )
         if self.sqp_iterations > 1000:
             raise ConfigError(
                 "must be at most 1000", field="solver.sqp_iterations", value=self.sqp_iterations
@@ -629,12 +633,15 @@ class Config:
                 raise ConfigError("must be a table", field=name, value=values)
             # strict JSON writes a non-finite number as null: read back as ±inf where
             # the field's default is infinite (e.g. solver.time_budget_ms)
-            defaults = {
-                f.name: f.default for f in dataclasses.fields(section_cls) if f.init
-            }
+            defaults = {f.name: f.default for f in dataclasses.fields(section_cls) if f.init}
             fixed = {
-                k: (defaults[k] if v is None and isinstance(defaults.get(k), float)
-                    and not math.isfinite(defaults[k]) else v)
+                k: (
+                    defaults[k]
+                    if v is None
+                    and isinstance(defaults.get(k), float)
+                    and not math.isfinite(defaults[k])
+                    else v
+                )
                 for k, v in values.items()
             }
             unknown = set(fixed) - set(defaults)

@@ -103,7 +103,13 @@ def cue(
     out = None
     if out_dir is not None:
         out = write_run(
-            out_dir, result, config, raw, metrics, {"resampling": profile.resampling.to_dict()}, force=force
+            out_dir,
+            result,
+            config,
+            raw,
+            metrics,
+            {"resampling": profile.resampling.to_dict()},
+            force=force,
         )
     return CueRun(result=result, metrics=metrics, profile=profile, config=config, out_dir=out)
 

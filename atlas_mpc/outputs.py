@@ -212,9 +212,7 @@ def staged_dir(
             yield tmp
             _publish(tmp, dest, force=force, is_previous=is_previous, kind=kind)
         except OSError as exc:
-            raise OutputError(
-                f"writing failed: {exc.strerror or exc}", path=str(dest)
-            ) from None
+            raise OutputError(f"writing failed: {exc.strerror or exc}", path=str(dest)) from None
     finally:
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)

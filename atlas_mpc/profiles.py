@@ -128,8 +128,9 @@ class Profile:
             ``dt`` is not a positive number, or the grid would be absurdly large.
         """
         if not (isinstance(dt, int | float) and math.isfinite(dt) and dt > 0):
-            raise ProfileError(f"resampling step must be a positive number, got {dt!r}",
-                               file=self.path)
+            raise ProfileError(
+                f"resampling step must be a positive number, got {dt!r}", file=self.path
+            )
         n = math.floor(self.duration / dt + 1e-9) + 1
         if n > MAX_GRID_SAMPLES:
             raise ProfileError(
@@ -219,8 +220,9 @@ class ResampleReport:
 def _cumulative_integral(t: np.ndarray, x: np.ndarray, tau: np.ndarray) -> np.ndarray:
     """``∫_{t0}^{τ} x`` of the piecewise-linear signal through ``(t, x)`` (columns)."""
     seg = np.diff(t)
-    C = np.vstack([np.zeros((1, x.shape[1])), np.cumsum(0.5 * seg[:, None] * (x[1:] + x[:-1]),
-                                                        axis=0)])
+    C = np.vstack(
+        [np.zeros((1, x.shape[1])), np.cumsum(0.5 * seg[:, None] * (x[1:] + x[:-1]), axis=0)]
+    )
     i = np.clip(np.searchsorted(t, tau, side="right") - 1, 0, t.size - 2)
     d = (tau - t[i])[:, None]
     slope = (x[i + 1] - x[i]) / seg[i][:, None]

@@ -75,8 +75,10 @@ def main(argv: list[str] | None = None) -> int:
     if a.json:
         Path(a.json).write_text(json.dumps(rows, indent=2) + "\n", encoding="utf-8")
     by = {(r["profile"], r["case"], r["robust"]): r for r in rows}
-    print("| profile | true contact | E (±20 %) | violations | peak skid util. "
-          "| E (nominal limits) | violations | peak skid util. |")
+    print(
+        "| profile | true contact | E (±20 %) | violations | peak skid util. "
+        "| E (nominal limits) | violations | peak skid util. |"
+    )
     print("|---|---|---|---|---|---|---|---|")
     for p in dict.fromkeys(r["profile"] for r in rows):
         for c in CASES:

@@ -67,9 +67,7 @@ def small_cfg(tmp_path: Path) -> Path:
 
 
 def _snapshot(d: Path) -> dict[str, bytes]:
-    return {
-        str(p.relative_to(d)): p.read_bytes() for p in sorted(d.rglob("*")) if p.is_file()
-    }
+    return {str(p.relative_to(d)): p.read_bytes() for p in sorted(d.rglob("*")) if p.is_file()}
 
 
 # ---------------------------------------------------------------------------
@@ -167,10 +165,21 @@ def test_stale_staging_of_a_killed_run_is_cleaned_up(tmp_path, small_cfg):
     (moved / "run.json").write_text("{}")
     assert main(["cue", str(path), "--config", str(small_cfg), "--out", str(tmp_path / "run")]) == 0
     assert not (tmp_path / f".run.tmp-{dead}-abc").exists()
-    assert main(
-        ["cue", str(path), "--config", str(small_cfg), "--out", str(tmp_path / "x"),
-         "--controller", "washout"]
-    ) == 0
+    assert (
+        main(
+            [
+                "cue",
+                str(path),
+                "--config",
+                str(small_cfg),
+                "--out",
+                str(tmp_path / "x"),
+                "--controller",
+                "washout",
+            ]
+        )
+        == 0
+    )
     from atlas_mpc.outputs import clean_stale
 
     clean_stale(tmp_path, "other")
@@ -212,8 +221,9 @@ def test_compare_refused_for_a_missing_profile_creates_nothing(tmp_path, capsys)
     output directory."""
     good = _profile(tmp_path)
     out = tmp_path / "cmp"
-    _refused(capsys, ["compare", str(good), str(tmp_path / "nope.csv"), "--out", str(out)],
-             "nope.csv")
+    _refused(
+        capsys, ["compare", str(good), str(tmp_path / "nope.csv"), "--out", str(out)], "nope.csv"
+    )
     assert not out.exists()
 
 
@@ -233,16 +243,36 @@ def test_sigterm_during_compare_stops_the_workers_and_leaves_nothing(tmp_path):
     paths = []
     for i in range(2):
         prof = roll_step_profile(duration=40.0, rate=0.5)
-        paths.append(str(write_profile_csv(
-            tmp_path / f"p{i}.csv", prof.t, prof.f_ref, prof.omega_ref, {"source": "synthetic"}
-        )))
+        paths.append(
+            str(
+                write_profile_csv(
+                    tmp_path / f"p{i}.csv",
+                    prof.t,
+                    prof.f_ref,
+                    prof.omega_ref,
+                    {"source": "synthetic"},
+                )
+            )
+        )
     out = tmp_path / "res" / "cmp"
     (tmp_path / "res").mkdir()
     env = {**os.environ, "ATLAS_MPC_COMPILE": "0"}
     proc = subprocess.Popen(
-        [sys.executable, "-m", "atlas_mpc.cli", "compare", *paths, "--out", str(out),
-         "--workers", "2"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+        [
+            sys.executable,
+            "-m",
+            "atlas_mpc.cli",
+            "compare",
+            *paths,
+            "--out",
+            str(out),
+            "--workers",
+            "2",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
     )
     time.sleep(8.0)
     proc.send_signal(signal.SIGTERM)
@@ -346,8 +376,18 @@ def test_vibration_warning_reaches_the_user_and_run_json(tmp_path, capsys):
         (b"[mpc]\nmass_uncertainty = 0.95\n", "mpc.mass_uncertainty"),
         (b"[simulation]\nfriction_scale = 1e-9\n", "simulation.friction_scale"),
     ],
-    ids=["non-utf8", "dt", "horizon", "nan-reg", "print-level", "ls-type", "ls-missing",
-         "bool-mass", "uncertainty", "scale"],
+    ids=[
+        "non-utf8",
+        "dt",
+        "horizon",
+        "nan-reg",
+        "print-level",
+        "ls-type",
+        "ls-missing",
+        "bool-mass",
+        "uncertainty",
+        "scale",
+    ],
 )
 def test_bad_configuration_is_one_line_naming_file_and_field(tmp_path, capsys, text, needle):
     """Each bad configuration is refused with one line that names the file and the field
@@ -355,16 +395,16 @@ def test_bad_configuration_is_one_line_naming_file_and_field(tmp_path, capsys, t
     cfg = tmp_path / "bad.toml"
     cfg.write_bytes(text)
     path = _profile(tmp_path)
-    _refused(capsys, ["cue", str(path), "--config", str(cfg), "--out", str(tmp_path / "o")],
-             needle)
+    _refused(capsys, ["cue", str(path), "--config", str(cfg), "--out", str(tmp_path / "o")], needle)
     assert not (tmp_path / "o").exists()
 
 
 HOSTILE_VALUES = [math.nan, math.inf, -math.inf, -1, 0, 1e300, "x", True, [], {}, [1, 2]]
 
 
-@pytest.mark.parametrize("section", ["platform", "perception", "mpc", "solver", "simulation",
-                                     "washout", "lqr"])
+@pytest.mark.parametrize(
+    "section", ["platform", "perception", "mpc", "solver", "simulation", "washout", "lqr"]
+)
 def test_every_field_survives_every_hostile_value(section):
     """Every key of every table, given NaN, ±inf, negative, zero, huge, a string, a
     boolean, a list or a table, either builds a valid configuration or raises a

@@ -154,9 +154,7 @@ class MpcController:
         res = self._solve(p, w0)
         self.last_solution = res
         # the first step is the start-up solve (not under the real-time budget)
-        over_budget = (
-            not start_up and 1e3 * res.solve_time_s > self.config.solver.time_budget_ms
-        )
+        over_budget = not start_up and 1e3 * res.solve_time_s > self.config.solver.time_budget_ms
         usable = res.success and not over_budget and _finite(res)
         taus = pr.unpack(res.w)[1] if usable else None
         if taus is not None and not np.all(np.isfinite(taus)):
@@ -193,7 +191,7 @@ class MpcController:
         t0 = time.perf_counter()
         try:
             return self.solver.solve(p, w0, self._lam_g, self._lam_w)
-        except Exception as exc:  # noqa: BLE001 - solver trouble never ends a run
+        except Exception as exc:
             return SolveResult(
                 w=np.asarray(w0, float),
                 lam_g=np.zeros(self.problem.g.numel()),

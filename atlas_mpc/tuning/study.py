@@ -26,7 +26,8 @@ from typing import Any
 import numpy as np
 
 from atlas_mpc.config import Config
-from atlas_mpc.errors import ConfigError
+from atlas_mpc.errors import ConfigError, OutputError
+from atlas_mpc.outputs import check_output_dir
 from atlas_mpc.tuning.pareto import choose, pareto_front
 from atlas_mpc.tuning.space import SearchSpace, apply
 from atlas_mpc.tuning.trial import OBJECTIVES, SKID_RESOLUTION, evaluate
@@ -167,14 +168,34 @@ def _evaluated(study, optuna) -> list:
     ]
 
 
+#: The files a study directory holds (``*.lock`` and temporaries of the journal aside).
+STUDY_FILES = (JOURNAL, "trials.csv", "pareto.png", "best.toml")
+
+
+def is_study_dir(d: Path) -> bool:
+    """``d`` holds a study written by :func:`tune` and nothing else."""
+    try:
+        names = [p.name for p in d.iterdir()]
+    except OSError:
+        return False
+    return JOURNAL in names and all(n in STUDY_FILES or n.startswith((JOURNAL, ".")) for n in names)
+
+
 def tune(
     settings: TuneSettings,
     progress: Callable[[int, int, float, float], None] | None = None,
 ) -> TuneOutcome:
     """Run (or continue) the sweep of ``settings``; write trials.csv, pareto.png, best.toml."""
     optuna = _optuna()
-    out = Path(settings.out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    # a study directory is resumed (that is what rerunning the command asks for), but a
+    # file, or a directory holding anything else, is refused untouched
+    out = check_output_dir(
+        settings.out_dir, force=True, is_previous=is_study_dir, kind="tuning study"
+    )
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"cannot create it: {exc.strerror}", path=str(out)) from None
     storage = optuna.storages.JournalStorage(
         optuna.storages.journal.JournalFileBackend(str(out / JOURNAL))
     )
