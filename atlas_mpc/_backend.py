@@ -80,6 +80,10 @@ def asin(x: Any) -> Any:
     return ca.asin(x) if is_symbolic(x) else np.arcsin(x)
 
 
+def fabs(x: Any) -> Any:
+    return ca.fabs(x) if is_symbolic(x) else np.abs(x)
+
+
 def clip(x: Any, lo: float, hi: float) -> Any:
     return ca.fmin(ca.fmax(x, lo), hi) if is_symbolic(x) else np.clip(x, lo, hi)
 

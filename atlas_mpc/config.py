@@ -280,6 +280,63 @@ def section_from_table(
         raise ConfigError(str(exc), field=section) from None
 
 
+@dataclass(frozen=True)
+class GantryParams:
+    """The three-axis gantry that carries the sphere (docs/design.md §8).
+
+    Per axis of G (x, y, z): the sphere centre's travel from the workspace centre is
+    ``|p_i| ≤ stroke_i`` [m], its speed ``|v_i| ≤ velocity_max_i`` [m/s] and its
+    acceleration ``|a_i| ≤ acceleration_max_i`` [m/s²]. The plant's servo follows the
+    commanded acceleration through a first-order lag ``lag_time_constant`` [s]. Every
+    planned state must be able to stop inside the stroke braking at
+    ``braking_fraction · acceleration_max`` (recoverability). ``enabled = false`` gives
+    the sphere-only (3-DOF) platform.
+    """
+
+    enabled: bool = True
+    stroke: tuple[float, float, float] = (1.0, 1.0, 0.5)
+    velocity_max: tuple[float, float, float] = (1.5, 1.5, 1.0)
+    acceleration_max: tuple[float, float, float] = (5.0, 5.0, 4.0)
+    lag_time_constant: float = 0.02
+    braking_fraction: float = 0.8
+
+    def __post_init__(self) -> None:
+        f = "gantry."
+        if not isinstance(self.enabled, bool):
+            raise ConfigError("must be true or false", field=f + "enabled", value=self.enabled)
+        for name in ("stroke", "velocity_max", "acceleration_max"):
+            v = _vector3(f + name, getattr(self, name))
+            if min(v) <= 0:
+                raise ConfigError("must be three positive numbers", field=f + name, value=v)
+            object.__setattr__(self, name, v)
+        if self.acceleration_max[2] >= GRAVITY:
+            raise ConfigError(
+                "a downward acceleration of 1 g or more would unload every wheel",
+                field=f + "acceleration_max",
+                value=self.acceleration_max,
+            )
+        lag = _finite_positive(f + "lag_time_constant", self.lag_time_constant, allow_zero=True)
+        if lag > 1.0:
+            raise ConfigError("must be at most 1 s", field=f + "lag_time_constant", value=lag)
+        object.__setattr__(self, "lag_time_constant", lag)
+        b = _finite_positive(f + "braking_fraction", self.braking_fraction)
+        if b > 1.0:
+            raise ConfigError("must lie in (0, 1]", field=f + "braking_fraction", value=b)
+        object.__setattr__(self, "braking_fraction", b)
+
+    @property
+    def stroke_G(self) -> np.ndarray:
+        return np.array(self.stroke)
+
+    @property
+    def velocity_max_G(self) -> np.ndarray:
+        return np.array(self.velocity_max)
+
+    @property
+    def acceleration_max_G(self) -> np.ndarray:
+        return np.array(self.acceleration_max)
+
+
 class Preview(enum.StrEnum):
     """How the controller sees the reference over its horizon."""
 
@@ -339,6 +396,12 @@ class MpcParams:
     weight_torque_rate: float = 5.405e-8
     weight_tilt_rate: float = 2218.0
     weight_rate_tracking: float = 8.026
+    # gantry (ignored when gantry.enabled is false): washout of position and velocity
+    # toward the centre, acceleration and its rate (jerk)
+    weight_gantry_position: float = 1.0  # [1/m²]
+    weight_gantry_velocity: float = 1.0  # [1/(m/s)²]
+    weight_gantry_acceleration: float = 1e-3  # [1/(m/s²)²]
+    weight_gantry_jerk: float = 1e-3  # [1/(m/s³)²]
     rk4_substeps: int = 1
     constraint_margin: float = 0.02  # fraction kept below the skid and torque limits [-]
     # the contact is never known exactly: the skid and contact limits hold for every
@@ -390,6 +453,10 @@ class MpcParams:
             "weight_torque_rate",
             "weight_tilt_rate",
             "weight_rate_tracking",
+            "weight_gantry_position",
+            "weight_gantry_velocity",
+            "weight_gantry_acceleration",
+            "weight_gantry_jerk",
         ):
             object.__setattr__(
                 self, name, _finite_positive(p + name, getattr(self, name), allow_zero=True)
@@ -555,14 +622,23 @@ class WashoutParams:
     Rotational channel: first-order high-pass ``s/(s + ω_r)`` on the body rates.
     Tilt coordination: second-order low-pass ``ω_t²/(s² + 2 ζ_t ω_t s + ω_t²)`` on the
     horizontal specific force, tilt ``asin(f/g)``, tilt rate limited to the perception
-    threshold. Translational channel: unused (no gantry model). Defaults are of the
-    order used for hexapods in Reid & Nahon (1985).
+    threshold. Translational channel (gantry): third-order high-pass of the specific
+    force, scaled by ``translational_gain``, rotated to G and integrated twice to the
+    gantry's position. Defaults are of the order used for hexapods in Reid & Nahon
+    (1985), the translational ones chosen for the default stroke.
     """
 
     rotational_break_frequency: float = 0.5  # ω_r [rad/s]
     tilt_frequency: float = 5.0  # ω_t [rad/s]
     tilt_damping: float = 1.0  # ζ_t [-]
     tilt_max: float = math.radians(60.0)  # [rad]
+    # translational channel (gantry): a = k_t HP_t(f), HP_t(s) = s²/(s² + 2ζ_n ω_n s +
+    # ω_n²) · s/(s + ω_b), per axis; chosen so that the bundled profiles stay inside the
+    # default stroke (README, "Baselines")
+    translational_gain: float = 0.5  # k_t [-]
+    translational_frequency: float = 2.5  # ω_n [rad/s]
+    translational_damping: float = 1.0  # ζ_n [-]
+    translational_break_frequency: float = 0.5  # ω_b [rad/s]
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -578,15 +654,27 @@ class WashoutParams:
 @dataclass(frozen=True)
 class LqrParams:
     """LQR tracking of the washout trajectory: ``Q = diag(1/θ², 1/Ω²)``, ``R = 1/τ²``
-    (Bryson's rule with the acceptable attitude, rate and torque sizes)."""
+    (Bryson's rule with the acceptable attitude, rate and torque sizes); per gantry
+    axis ``Q = diag(1/p², 1/v²)``, ``R = 1/a²``."""
 
     attitude_error: float = 0.05  # [rad]
     rate_error: float = 0.2  # [rad/s]
     torque: float = 200.0  # [N·m]
     feedforward: bool = True  # inverse-dynamics feed-forward of the reference
+    # gantry axes (double integrators tracking the washout's translational channel)
+    gantry_position_error: float = 0.02  # [m]
+    gantry_velocity_error: float = 0.1  # [m/s]
+    gantry_acceleration: float = 2.0  # [m/s²]
 
     def __post_init__(self) -> None:
-        for name in ("attitude_error", "rate_error", "torque"):
+        for name in (
+            "attitude_error",
+            "rate_error",
+            "torque",
+            "gantry_position_error",
+            "gantry_velocity_error",
+            "gantry_acceleration",
+        ):
             object.__setattr__(self, name, _finite_positive(f"lqr.{name}", getattr(self, name)))
         if not isinstance(self.feedforward, bool):
             raise ConfigError(
@@ -599,6 +687,7 @@ class Config:
     """The whole configuration of a run: one frozen object per TOML table."""
 
     platform: PlatformParams = field(default_factory=PlatformParams)
+    gantry: GantryParams = field(default_factory=GantryParams)
     perception: PerceptionParams = field(default_factory=PerceptionParams)
     mpc: MpcParams = field(default_factory=MpcParams)
     solver: SolverParams = field(default_factory=SolverParams)
@@ -653,7 +742,7 @@ class Config:
     def to_dict(self) -> dict[str, Any]:
         """Plain-data form (SI units, radians) for ``run.json``."""
         out: dict[str, Any] = {"platform": self.platform.to_dict()}
-        for name in ("perception", "mpc", "solver", "simulation", "washout", "lqr"):
+        for name in ("gantry", "perception", "mpc", "solver", "simulation", "washout", "lqr"):
             out[name] = {
                 k: (str(v) if isinstance(v, enum.Enum) else v)
                 for k, v in dataclasses.asdict(getattr(self, name)).items()
@@ -664,6 +753,7 @@ class Config:
 #: TOML table name → (dataclass, degree-keys) of every known section.
 _SECTIONS: dict[str, tuple[type, Mapping[str, tuple[str, bool]]]] = {
     "platform": (PlatformParams, _DEGREE_KEYS["platform"]),
+    "gantry": (GantryParams, {}),
     "perception": (PerceptionParams, {"tilt_rate_threshold_deg": ("tilt_rate_threshold", False)}),
     "mpc": (MpcParams, {}),
     "solver": (SolverParams, {}),

@@ -23,7 +23,7 @@ import casadi as ca
 import numpy as np
 
 from atlas_mpc.config import SolverParams
-from atlas_mpc.ocp import NU, NX, NY, MpcProblem
+from atlas_mpc.ocp import NY, MpcProblem
 from atlas_mpc.solvers import SolveResult
 
 
@@ -47,6 +47,7 @@ def stage_functions(problem: MpcProblem) -> dict[str, ca.Function]:
     """
     pr = problem
     N = pr.horizon_steps
+    NX, NU = pr.layouts.nx, pr.layouts.nu
     x, u = ca.SX.sym("x", NX), ca.SX.sym("u", NU)
     y, wr = ca.SX.sym("y_ref", NY), ca.SX.sym("w_ref", 3)
     x_next = ca.SX.sym("x_next", NX)
@@ -104,6 +105,7 @@ class DoMpcSolver:
         self.problem = problem
         pr = problem
         N = pr.horizon_steps
+        NX, NU = pr.layouts.nx, pr.layouts.nu
         fns = stage_functions(pr)
         model = do_mpc.model.Model("discrete")
         x = model.set_variable("_x", "x", (NX, 1))
@@ -134,6 +136,8 @@ class DoMpcSolver:
         k = 1
         mpc.bounds["lower", "_u", "u"] = pr.lbw[pr.u_index[k]]
         mpc.bounds["upper", "_u", "u"] = pr.ubw[pr.u_index[k]]
+        mpc.bounds["lower", "_x", "x"] = pr.lbw[pr.x_index[k]]  # gantry stroke and speed
+        mpc.bounds["upper", "_x", "x"] = pr.ubw[pr.x_index[k]]
         rows = path_rows(pr, k)
         h = fns["h"](mx, mu, my, mw)
         lo, hi = pr.lbg[rows], pr.ubg[rows]
@@ -162,6 +166,7 @@ class DoMpcSolver:
         pr = self.problem
         N = pr.horizon_steps
         t0 = time.perf_counter()
+        NX = pr.layouts.nx
         x0 = np.asarray(p[:NX], float)
         off = NX
         Y = np.asarray(p[off : off + NY * (N + 1)]).reshape(N + 1, NY)

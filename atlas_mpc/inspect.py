@@ -9,6 +9,7 @@ import numpy as np
 
 from atlas_mpc.config import Config
 from atlas_mpc.platform import AtlasPlatform
+from atlas_mpc.platform.gantry import contact_limited_acceleration
 
 
 def platform_summary(config: Config) -> dict[str, Any]:
@@ -29,7 +30,19 @@ def platform_summary(config: Config) -> dict[str, Any]:
         "static_normal_forces": N.tolist(),
         "static_skid_torque_limit": (p.friction_coefficient * p.wheel_radius * N).tolist(),
         "max_sphere_rate_per_axis": _max_rates(model),
+        "gantry": config.to_dict()["gantry"],
+        # [m/s²], rows +/−, columns x, y, z of G: centre acceleration at which a wheel
+        # reaches N_min (and lifts off) with zero torque
+        "contact_limited_acceleration": _finite(contact_limited_acceleration(p, g)),
+        "lift_off_acceleration": _finite(contact_limited_acceleration(p, g, 0.0)),
+        "contact_limited_horizontal_acceleration": float(
+            np.min(contact_limited_acceleration(p, g)[:, 0:2])
+        ),
     }
+
+
+def _finite(a: np.ndarray) -> list:
+    return [[None if not np.isfinite(x) else float(x) for x in row] for row in a]
 
 
 def _max_rates(model: AtlasPlatform) -> list[float]:
@@ -90,5 +103,19 @@ def format_summary(summary: dict[str, Any]) -> str:
         "  max body rate X, Y, Z  "
         + ", ".join(f"{math.degrees(x):.0f}" for x in summary["max_sphere_rate_per_axis"])
         + " deg/s"
+    )
+    gt = summary["gantry"]
+    lines.append(f"\nGantry ({'enabled' if gt['enabled'] else 'disabled'})")
+    lines.append("  stroke                 " + ", ".join(f"{x:g}" for x in gt["stroke"]) + " m")
+    lines.append(
+        "  velocity_max           " + ", ".join(f"{x:g}" for x in gt["velocity_max"]) + " m/s"
+    )
+    lines.append(
+        "  acceleration_max       " + ", ".join(f"{x:g}" for x in gt["acceleration_max"]) + " m/s²"
+    )
+    lines.append(f"  lag_time_constant      {gt['lag_time_constant']:g} s")
+    lines.append(
+        "  contact-limited horizontal acceleration (worst direction, N = N_min, τ = 0): "
+        f"{summary['contact_limited_horizontal_acceleration']:.2f} m/s²"
     )
     return "\n".join(lines)

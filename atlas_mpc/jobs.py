@@ -115,10 +115,12 @@ def cue(
 
 
 def washout_run(config: Config, profile: Profile) -> SimulationResult:
-    """The ideal platform following the classical washout exactly (inverse dynamics)."""
+    """The ideal platform following the classical washout exactly (inverse dynamics and,
+    with the gantry, its translational channel)."""
     from atlas_mpc.controllers.washout import washout_trajectory
 
     w = washout_trajectory(config, profile)
+    gantry = config.gantry.enabled
     return ideal_run(
         config,
         profile,
@@ -129,11 +131,12 @@ def washout_run(config: Config, profile: Profile) -> SimulationResult:
         {
             "controller": "washout",
             "washout": config.to_dict()["washout"],
-            "translational_channel": "unused (gantry not modelled)",
+            "translational_channel": "gantry" if gantry else "unused (gantry disabled)",
             "translational_unused_rms": np.sqrt(
                 np.mean(w.translational_unused**2, axis=0)
             ).tolist(),
         },
+        gantry=(w.p_G, w.v_G, w.a_G),
     )
 
 
@@ -150,7 +153,7 @@ def replay(run_dir: str | Path) -> tuple[SimulationResult, dict]:
     )
     dt = float(files.run["dt"])
     cfg = dataclasses.replace(config, mpc=dataclasses.replace(config.mpc, dt=dt))
-    return simulate(cfg, profile, None, commands=files.commands[:, 1:4]), files.trajectory
+    return simulate(cfg, profile, None, commands=files.commands[:, 1:]), files.trajectory
 
 
 def _compare_one(args: tuple) -> tuple[str, dict]:

@@ -109,6 +109,11 @@ class RunMetrics:
     torque_saturations: int  # wheel-steps with |τ_cmd| > τ_max
     contact_violations: int  # wheel-steps with N < N_min
     wheel_speed_violations: int  # wheel-steps with |ω| > ω_max
+    stroke_violations: int  # axis-steps with the gantry beyond its stroke
+    gantry_velocity_violations: int  # axis-steps with |v| > velocity_max
+    gantry_acceleration_saturations: int  # axis-steps with |a_cmd| > acceleration_max
+    peak_workspace_utilisation: float  # max_i |p_i| / stroke_i over the run
+    peak_gantry_velocity_utilisation: float  # max_i |v_i| / velocity_max_i
     limited_commands: int  # steps whose command the controller scaled into the limits
     fallbacks: int  # steps that used the fallback plan
     solver_failures: int
@@ -119,8 +124,8 @@ class RunMetrics:
     n_steps: int
 
     @property
-    def violations(self) -> int:
-        """All plant-side limit violations."""
+    def wheel_violations(self) -> int:
+        """Plant-side violations of the wheels' limits (skid, torque, contact, speed)."""
         return (
             self.skid_events
             + self.torque_saturations
@@ -128,9 +133,25 @@ class RunMetrics:
             + self.wheel_speed_violations
         )
 
+    @property
+    def gantry_violations(self) -> int:
+        """Plant-side violations of the gantry's limits (stroke, velocity, acceleration)."""
+        return (
+            self.stroke_violations
+            + self.gantry_velocity_violations
+            + self.gantry_acceleration_saturations
+        )
+
+    @property
+    def violations(self) -> int:
+        """All plant-side limit violations, wheels and gantry."""
+        return self.wheel_violations + self.gantry_violations
+
     def to_dict(self) -> dict:
         d = asdict(self)
         d["violations"] = self.violations
+        d["wheel_violations"] = self.wheel_violations
+        d["gantry_violations"] = self.gantry_violations
         return d
 
 
@@ -144,6 +165,9 @@ def run_metrics(result: SimulationResult, config: Config) -> RunMetrics:
         [skid_utilisation(p, result.tau_cmd[k], result.normal[k]) for k in range(result.n_steps)]
     )
     st = result.step_time_ms
+    g = config.gantry
+    tol = 1 + VIOLATION_TOL
+    stroke, vmax, amax = g.stroke_G, g.velocity_max_G, g.acceleration_max_G
     return RunMetrics(
         score=score,
         peak_torque=float(np.max(np.abs(result.tau_cmd))),
@@ -154,6 +178,11 @@ def run_metrics(result: SimulationResult, config: Config) -> RunMetrics:
         wheel_speed_violations=int(
             np.sum(np.abs(result.wheel_speeds) > p.wheel_speed_max * (1 + VIOLATION_TOL))
         ),
+        stroke_violations=int(np.sum(np.abs(result.gantry_p) > stroke * tol)),
+        gantry_velocity_violations=int(np.sum(np.abs(result.gantry_v) > vmax * tol)),
+        gantry_acceleration_saturations=int(np.sum(np.abs(result.gantry_a_cmd) > amax * tol)),
+        peak_workspace_utilisation=float(np.max(np.abs(result.gantry_p) / stroke)),
+        peak_gantry_velocity_utilisation=float(np.max(np.abs(result.gantry_v) / vmax)),
         limited_commands=int(np.sum(result.limited)),
         fallbacks=int(np.sum(result.fallback)),
         solver_failures=int(np.sum(~result.success)),

@@ -2,16 +2,20 @@
 
 Model (one stage of length ``dt``)
 ----------------------------------
-State ``x = [q (4), Ω_B (3), x_v (12), τ_prev (3)]`` (22): sphere attitude quaternion
-(B → G), body rates [rad/s], vestibular-model states (:mod:`atlas_mpc.perception`),
-and the torque applied in the previous stage (so that the torque-rate penalty couples
-only one stage's state and input). Input ``u = [τ (3), s (2)]``: wheel torques and
-the slacks of the soft tilt-rate constraint. Inside the NLP torques are scaled by
-``τ_max`` (``τ = τ_max ũ``).
+State ``x`` (:mod:`atlas_mpc.layout`, 22 states, 31 with the gantry): sphere attitude
+quaternion ``q`` (B → G), body rates ``Ω_B`` [rad/s], with the gantry the sphere
+centre's position ``p`` [m] and velocity ``v`` [m/s] (G), the vestibular-model states
+``x_v`` (:mod:`atlas_mpc.perception`), the torque of the previous stage ``τ_prev`` and,
+with the gantry, its previous acceleration ``a_prev`` (so that the rate penalties
+couple only one stage's state and input). Input ``u = [τ (3), a (3), s (2)]``: wheel
+torques, gantry acceleration [m/s², G] (with the gantry) and the slacks of the soft
+tilt-rate constraint. Inside the NLP torques are scaled by ``τ_max`` (``τ = τ_max ũ``).
 
 * Sphere: RK4 (``rk4_substeps`` per stage) on ``[q, Ω_B]`` with ``τ`` held, then
   ``q ← q/‖q‖`` (keeps the quaternion on the unit sphere; no drift).
-* Vestibular: exact zero-order-hold discretisation, ``x_v⁺ = A x_v + B [f_B, Ω_B]``.
+* Gantry: the exact double integrator with ``a`` held (docs/design.md §8).
+* Vestibular: exact zero-order-hold discretisation, ``x_v⁺ = A x_v + B [f_B, Ω_B]``,
+  with ``f_B = R(q)ᵀ (a − g_G) + …`` (docs/design.md §5).
 * Output: perceived ``ŷ = C x_v + D [f_B, Ω_B]`` (f̂ (3), ω̂ (3)).
 
 NLP (multiple shooting, ``N`` stages)
@@ -20,19 +24,28 @@ Variables ordered stage by stage ``x_0, u_0, x_1, u_1, …, x_N``; constraints
 ``x_0 = x̂_0``, then per stage the gap-closing ``x_{k+1} = F(x_k, u_k)`` followed by
 that stage's path constraints:
 
-* skid ``|τ_i| ≤ (1 − m) μ r_z N_i(τ)`` and contact ``N_i(τ) ≥ N_min`` (normal forces
-  of the force balance, affine in ``τ``; :mod:`atlas_mpc.platform.contact`), with ``μ``
-  and the mass at the low ends of their uncertainty ranges
-  (:func:`~atlas_mpc.platform.contact.worst_case_params`);
+* skid ``|τ_i| ≤ (1 − m) μ r_z N_i(τ, a)`` and contact ``N_i(τ, a) ≥ N_min`` (normal
+  forces of the force balance, affine in ``τ`` and the centre acceleration ``a``;
+  :mod:`atlas_mpc.platform.contact`), with ``μ`` and the mass at the low ends of their
+  uncertainty ranges (:func:`~atlas_mpc.platform.contact.worst_case_params`); with the
+  gantry at both ends of the period's acceleration transition, ``a_prev`` and ``a`` (the
+  servo lags; ``N`` is affine in ``a``, so the two ends cover the transition); with the
+  gantry also ``N_i(0, a) ≥ 0`` without preload (translation alone unloads no wheel,
+  which makes the lightest platform the worst case, docs/design.md §4);
 * wheel speed ``|ω_i| ≤ ω_max`` with ``ω = J⁻¹ R(q) Ω_B`` (stages 1 … N);
+* gantry recoverability (stages 1 … N, the last one included): each axis can stop
+  inside its stroke braking at ``a_b`` (:mod:`atlas_mpc.platform.gantry`);
 * soft tilt rate ``|Ω_B,xy − ω_ref,xy| ≤ θ̇_max + s``, ``s ≥ 0``;
-* torque bounds ``|τ_i| ≤ (1 − m) τ_max`` as variable bounds.
+* variable bounds: ``|τ_i| ≤ (1 − m) τ_max``, ``|a_i| ≤ (1 − m) a_max,i`` and, from
+  stage 1 on, ``|p_i| ≤ (1 − m) stroke_i``, ``|v_i| ≤ (1 − m) v_max,i``.
 
-Cost: ``Σ_k w_f‖f̂_k − f̂ref_k‖² + w_ω‖ω̂_k − ω̂ref_k‖² + w_τ‖τ_k‖² +
-w_τ̇‖(τ_k − τ_prev,k)/dt‖² + w_s‖s_k‖² + w_r‖Ω_B,k − ω_ref,k‖²`` over k = 0 … N (input
-terms to N − 1); the last term is a washout on the raw rate error.
+Cost: ``Σ_k w_f‖f̂_k − f̂ref_k‖² + w_ω‖ω̂_k − ω̂ref_k‖² + w_r‖Ω_B,k − ω_ref,k‖² +
+w_p‖p_k‖² + w_v‖v_k‖² + w_τ‖τ_k‖² + w_τ̇‖(τ_k − τ_prev,k)/dt‖² + w_a‖a_k‖² +
+w_j‖(a_k − a_prev,k)/dt‖² + w_s‖s_k‖²`` over k = 0 … N (input terms to N − 1): the
+``w_r`` term is a washout on the raw rate error, ``w_p``, ``w_v`` the gantry's washout
+toward the centre, ``w_j`` its jerk.
 
-Parameters ``p = [x̂_0 (22), ŷref (6 × (N+1)), ω_ref (3 × (N+1))]``.
+Parameters ``p = [x̂_0 (nx), ŷref (6 × (N+1)), ω_ref (3 × (N+1)), √weights]``.
 """
 
 from __future__ import annotations
@@ -45,35 +58,34 @@ import numpy as np
 
 from atlas_mpc import _backend as Bk
 from atlas_mpc.config import Config
+from atlas_mpc.layout import OcpLayouts, ocp_layouts
 from atlas_mpc.perception import VestibularModel
 from atlas_mpc.platform import AtlasPlatform
 from atlas_mpc.platform.contact import normal_force_map, worst_case_params
+from atlas_mpc.platform.gantry import (
+    braking_acceleration,
+    double_integrator_step,
+    recoverability,
+)
 from atlas_mpc.rotations import quat_normalize, quat_to_rotation
 
-NQ, NW, NV, NT = 4, 3, 12, 3
-NX = NQ + NW + NV + NT  # 22
-NTAU, NSLACK = 3, 2
-NU = NTAU + NSLACK  # 5
-NY = 6
-
-SL_Q = slice(0, 4)
-SL_W = slice(4, 7)
-SL_V = slice(7, 19)
-SL_TPREV = slice(19, 22)
+NY = 6  # perceived outputs: f̂ (3), ω̂ (3)
 
 
 @dataclass(frozen=True, eq=False)
 class StageModel:
-    """CasADi functions of one stage, in physical units (torques in N·m).
+    """CasADi functions of one stage, in physical units (torques in N·m, m/s²).
 
     Attributes
     ----------
     F : ca.Function
-        ``(x, τ) → x⁺`` discrete dynamics over ``dt`` (τ_prev⁺ = τ).
+        ``(x, c) → x⁺`` discrete dynamics over ``dt`` (``τ_prev⁺ = τ``, ``a_prev⁺ = a``).
     Y : ca.Function
-        ``(x, τ) → ŷ`` perceived specific force and angular velocity.
+        ``(x, c) → ŷ`` perceived specific force and angular velocity.
     vestibular_input : ca.Function
-        ``(x, τ) → [f_B, Ω_B]`` input of the vestibular model.
+        ``(x, c) → [f_B, Ω_B]`` input of the vestibular model.
+    layouts : OcpLayouts
+        Where each part of ``x``, ``u`` and ``c`` sits.
     """
 
     F: ca.Function
@@ -82,22 +94,28 @@ class StageModel:
     vestibular: VestibularModel
     platform: AtlasPlatform
     dt: float
+    layouts: OcpLayouts
 
 
 def build_stage_model(config: Config, *, linearised_about_rest: bool = False) -> StageModel:
-    """Build the stage functions from the platform model of :mod:`atlas_mpc.platform`."""
+    """Build the stage functions from the platform model of :mod:`atlas_mpc.platform`
+    and, when enabled, the gantry's double integrator (:mod:`atlas_mpc.platform.gantry`)."""
     mpc = config.mpc
     platform = AtlasPlatform(config.platform, mpc.kinematics)
     vest = VestibularModel.build(config.perception, mpc.dt)
-    x = ca.SX.sym("x", NX)
-    tau = ca.SX.sym("tau", NTAU)
-    q, w = x[SL_Q], x[SL_W]
+    L = ocp_layouts(config.gantry.enabled, vest.n_states)
+    x = ca.SX.sym("x", L.nx)
+    c = ca.SX.sym("c", L.c.size)
+    X, C = L.x.unpack(x), L.c.unpack(c)
+    tau = C["tau"]
+    a_c = C.get("a")  # gantry acceleration [m/s², G]; None without the gantry
+    q, w = X["q"], X["omega"]
 
     def f_sphere(s: Any) -> Any:
         return platform.state_derivative(s, tau)
 
     h = mpc.dt / mpc.rk4_substeps
-    s = x[0:7]
+    s = ca.vertcat(q, w)
     for _ in range(mpc.rk4_substeps):
         k1 = f_sphere(s)
         k2 = f_sphere(s + h / 2 * k1)
@@ -105,40 +123,50 @@ def build_stage_model(config: Config, *, linearised_about_rest: bool = False) ->
         k4 = f_sphere(s + h * k3)
         s = s + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     alpha_B = platform.forward_dynamics(q, w, tau)
-    u_v = ca.vertcat(platform.specific_force_head(q, w, alpha_B), w)
-    xv_next = Bk.mtimes(vest.A, x[SL_V]) + Bk.mtimes(vest.B, u_v)
-    x_next = ca.vertcat(quat_normalize(s[0:4]), s[4:7], xv_next, tau)
-    y = Bk.mtimes(vest.C, x[SL_V]) + Bk.mtimes(vest.D, u_v)
-    F = ca.Function("F", [x, tau], [x_next], ["x", "tau"], ["x_next"])
-    Y = ca.Function("Y", [x, tau], [y], ["x", "tau"], ["y"])
-    U = ca.Function("u_v", [x, tau], [u_v], ["x", "tau"], ["u_v"])
+    u_v = ca.vertcat(platform.specific_force_head(q, w, alpha_B, a_c), w)
+    nxt = {
+        "q": quat_normalize(s[0:4]),
+        "omega": s[4:7],
+        "x_v": Bk.mtimes(vest.A, X["x_v"]) + Bk.mtimes(vest.B, u_v),
+        "tau_prev": tau,
+    }
+    if L.gantry:
+        nxt["p"], nxt["v"] = double_integrator_step(X["p"], X["v"], a_c, mpc.dt)
+        nxt["a_prev"] = a_c
+    x_next = L.x.concat(nxt)
+    y = Bk.mtimes(vest.C, X["x_v"]) + Bk.mtimes(vest.D, u_v)
+    F = ca.Function("F", [x, c], [x_next], ["x", "c"], ["x_next"])
+    Y = ca.Function("Y", [x, c], [y], ["x", "c"], ["y"])
+    U = ca.Function("u_v", [x, c], [u_v], ["x", "c"], ["u_v"])
     if linearised_about_rest:
-        F, Y, U = (_linearise(fn) for fn in (F, Y, U))
-    return StageModel(F=F, Y=Y, vestibular_input=U, vestibular=vest, platform=platform, dt=mpc.dt)
+        F, Y, U = (_linearise(fn, L) for fn in (F, Y, U))
+    return StageModel(
+        F=F, Y=Y, vestibular_input=U, vestibular=vest, platform=platform, dt=mpc.dt, layouts=L
+    )
 
 
 def rest_state(stage: StageModel) -> np.ndarray:
-    """Upright rest: identity attitude, zero rates, vestibular steady state, zero torque."""
-    x = np.zeros(NX)
-    x[0] = 1.0
-    u_v = np.asarray(stage.vestibular_input(x, np.zeros(3))).ravel()
-    x[SL_V] = stage.vestibular.steady_state(u_v)
+    """Upright rest: identity attitude, zero rates, gantry centred and still, vestibular
+    steady state, zero torque and acceleration."""
+    L = stage.layouts
+    x = L.x.pack(q=[1.0, 0.0, 0.0, 0.0])
+    u_v = np.asarray(stage.vestibular_input(x, np.zeros(L.c.size))).ravel()
+    x[L.x["x_v"]] = stage.vestibular.steady_state(u_v)
     return x
 
 
-def _linearise(fn: ca.Function) -> ca.Function:
-    """First-order Taylor expansion of ``fn(x, τ)`` about upright rest."""
-    x = ca.SX.sym("x", NX)
-    tau = ca.SX.sym("tau", NTAU)
-    x0 = np.zeros(NX)
-    x0[0] = 1.0
-    out = fn(x, tau)
-    A = ca.Function("A", [x, tau], [ca.jacobian(out, x)])(x0, np.zeros(3))
-    Bm = ca.Function("B", [x, tau], [ca.jacobian(out, tau)])(x0, np.zeros(3))
-    c = fn(x0, np.zeros(3))
+def _linearise(fn: ca.Function, L: OcpLayouts) -> ca.Function:
+    """First-order Taylor expansion of ``fn(x, c)`` about upright rest."""
+    x = ca.SX.sym("x", L.nx)
+    c = ca.SX.sym("c", L.c.size)
+    x0 = L.x.pack(q=[1.0, 0.0, 0.0, 0.0])
+    c0 = np.zeros(L.c.size)
+    out = fn(x, c)
+    A = ca.Function("A", [x, c], [ca.jacobian(out, x)])(x0, c0)
+    Bm = ca.Function("B", [x, c], [ca.jacobian(out, c)])(x0, c0)
     # the vestibular part of x0 does not matter: outputs are affine in x_v already
-    lin = c + ca.mtimes(A, x - x0) + ca.mtimes(Bm, tau)
-    return ca.Function(fn.name(), [x, tau], [lin], fn.name_in(), fn.name_out())
+    lin = fn(x0, c0) + ca.mtimes(A, x - x0) + ca.mtimes(Bm, c)
+    return ca.Function(fn.name(), [x, c], [lin], fn.name_in(), fn.name_out())
 
 
 #: Cost weights (``MpcParams`` fields), passed to the NLP as parameters (their roots).
@@ -149,6 +177,10 @@ WEIGHT_NAMES = (
     "weight_torque",
     "weight_torque_rate",
     "weight_tilt_rate",
+    "weight_gantry_position",
+    "weight_gantry_velocity",
+    "weight_gantry_acceleration",
+    "weight_gantry_jerk",
 )
 
 
@@ -164,15 +196,18 @@ class MpcProblem:
         Least-squares residual, ``f = ‖residual‖²`` (for Gauss–Newton Hessians).
     lbw, ubw, lbg, ubg : ndarray
         Bounds.
-    x_index : (N+1, NX) int ndarray
-        Positions of each stage's state in ``w``.
-    u_index : (N, NU) int ndarray
-        Positions of each stage's input in ``w``.
+    x_index : (N+1, nx) int ndarray
+        Positions of each stage's state in ``w`` (order of ``layouts.x``).
+    u_index : (N, nu) int ndarray
+        Positions of each stage's input in ``w`` (order of ``layouts.u``).
     g_groups : dict[str, ndarray]
         Positions in ``g`` of each constraint family (``initial``, ``dynamics``,
-        ``skid``, ``contact``, ``wheel_speed``, ``tilt``).
+        ``skid``, ``contact``, ``wheel_speed``, ``tilt`` and, with the gantry,
+        ``recoverability`` and ``translation_contact``).
     torque_scale : float
-        ``τ = torque_scale · w[u_index[:, :3]]`` [N·m].
+        ``τ = torque_scale · ũ`` [N·m] for the NLP's torque variables.
+    x_scale : ndarray
+        NLP state = physical state / ``x_scale`` (τ_prev is scaled by ``torque_scale``).
     path_constraints_per_stage : tuple of int
         Rows of ``g`` other than the gap constraints, per stage ``0 … N`` (the
         OCP dimensions ``ng`` that hpipm and fatrop take).
@@ -200,10 +235,15 @@ class MpcProblem:
     torque_scale: float
     horizon_steps: int
     stage: StageModel
+    x_scale: np.ndarray
     path_constraints_per_stage: tuple[int, ...] = ()
     sqrt_weights: np.ndarray = field(default_factory=lambda: np.zeros(len(WEIGHT_NAMES)))
     g_stage: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
     residual_stage: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+
+    @property
+    def layouts(self) -> OcpLayouts:
+        return self.stage.layouts
 
     @property
     def n_parameters(self) -> int:
@@ -214,11 +254,9 @@ class MpcProblem:
     ) -> np.ndarray:
         """Parameter vector from the current state (physical units) and the reference
         window: ``y_ref`` (N+1, 6) perceived, ``omega_ref`` (N+1, 3) raw [rad/s]."""
-        x0s = np.array(x0, dtype=float)
-        x0s[SL_TPREV] /= self.torque_scale
         return np.concatenate(
             [
-                x0s,
+                np.asarray(x0, dtype=float) / self.x_scale,
                 np.asarray(y_ref, float).ravel(),
                 np.asarray(omega_ref, float).ravel(),
                 self.sqrt_weights,
@@ -226,19 +264,24 @@ class MpcProblem:
         )
 
     def unpack(self, wopt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """States (N+1, NX) and torques (N, 3) [N·m] of a solution vector."""
+        """States (N+1, nx) and torques (N, 3) [N·m] of a solution vector."""
         wopt = np.asarray(wopt, dtype=float).ravel()
-        xs = wopt[self.x_index].copy()
-        xs[:, SL_TPREV] *= self.torque_scale
-        taus = wopt[self.u_index[:, :NTAU]] * self.torque_scale
+        xs = wopt[self.x_index] * self.x_scale
+        taus = wopt[self.u_index[:, self.layouts.u["tau"]]] * self.torque_scale
         return xs, taus
 
+    def accelerations(self, wopt: np.ndarray) -> np.ndarray:
+        """Gantry acceleration commands (N, 3) [m/s², G] of a solution (zeros without
+        the gantry)."""
+        if "a" not in self.layouts.u:
+            return np.zeros((self.horizon_steps, 3))
+        wopt = np.asarray(wopt, dtype=float).ravel()
+        return wopt[self.u_index[:, self.layouts.u["a"]]]
+
     def initial_guess(self, x0: np.ndarray) -> np.ndarray:
-        """Decision vector holding ``x0`` at every stage with zero torque and slack."""
+        """Decision vector holding ``x0`` at every stage with zero inputs and slack."""
         w = np.zeros(self.w.numel())
-        x0s = np.array(x0, dtype=float)
-        x0s[SL_TPREV] /= self.torque_scale
-        w[self.x_index] = x0s
+        w[self.x_index] = np.asarray(x0, dtype=float) / self.x_scale
         return w
 
     def shift(self, wopt: np.ndarray) -> np.ndarray:
@@ -259,23 +302,29 @@ def build_problem(
     ----------
     constrained
         ``False`` drops every inequality (skid, contact, wheel speed, tilt rate,
-        torque bounds): the unconstrained problem used to cross-check against LQ.
+        torque bounds, gantry limits): the unconstrained problem used to cross-check
+        against LQ.
     linearised_about_rest
         Replace the stage model by its linearisation about upright rest.
     """
-    mpc, plat = config.mpc, config.platform
+    mpc, plat, gan = config.mpc, config.platform, config.gantry
     stage = build_stage_model(config, linearised_about_rest=linearised_about_rest)
+    L = stage.layouts
+    nx, nu = L.nx, L.nu
     N = mpc.horizon_steps
     ts = plat.torque_max
     margin = 1.0 - mpc.constraint_margin
     # skid and contact limits for the worst friction and mass of their uncertainty ranges
     design = worst_case_params(plat, mpc.friction_uncertainty, mpc.mass_uncertainty)
-    N0, G_tau, _ = normal_force_map(design, stage.platform.geometry)
+    geometry = stage.platform.geometry
+    N0, G_tau, G_acc = normal_force_map(design, geometry)
     Jinv = np.linalg.inv(stage.platform.J)
     mu_r = design.friction_coefficient * design.wheel_radius
     thr = config.perception.tilt_rate_threshold
+    x_scale = np.ones(nx)
+    x_scale[L.x["tau_prev"]] = ts
 
-    p_x0 = ca.SX.sym("x0", NX)
+    p_x0 = ca.SX.sym("x0", nx)
     p_y = ca.SX.sym("y_ref", NY, N + 1)  # column k = stage k (ravel of (N+1, 6) row-major)
     p_w = ca.SX.sym("w_ref", 3, N + 1)
     # √weights are parameters, not constants: the compiled code does not depend on them,
@@ -287,10 +336,20 @@ def build_problem(
     w_parts, lbw, ubw = [], [], []
     g_parts, lbg, ubg = [], [], []
     groups: dict[str, list[int]] = {
-        k: [] for k in ("initial", "dynamics", "skid", "contact", "wheel_speed", "tilt")
+        k: []
+        for k in (
+            "initial",
+            "dynamics",
+            "skid",
+            "contact",
+            "wheel_speed",
+            "tilt",
+            "recoverability",
+            "translation_contact",
+        )
     }
-    x_index = np.zeros((N + 1, NX), dtype=int)
-    u_index = np.zeros((N, NU), dtype=int)
+    x_index = np.zeros((N + 1, nx), dtype=int)
+    u_index = np.zeros((N, nu), dtype=int)
     n_w = 0
     n_g = 0
 
@@ -319,50 +378,72 @@ def build_problem(
         groups[group].extend(range(n_g, n_g + expr.numel()))
         n_g += expr.numel()
 
-    def phys(xs: ca.SX) -> ca.SX:
-        """State with τ_prev in N·m."""
-        return ca.vertcat(xs[0:19], ts * xs[SL_TPREV])
-
-    inf = np.full(NX, np.inf)
-    X = [ca.SX.sym(f"x_{k}", NX) for k in range(N + 1)]
-    U = [ca.SX.sym(f"u_{k}", NU) for k in range(N)]
-    tau_hi = margin if constrained else np.inf
-    s_hi = np.inf if constrained else 0.0
+    X = [ca.SX.sym(f"x_{k}", nx) for k in range(N + 1)]
+    U = [ca.SX.sym(f"u_{k}", nu) for k in range(N)]
     res_parts: list[ca.SX] = []
 
     def add_res(expr: ca.SX) -> None:
         res_parts.append(expr)
         r_stage.extend([stage_k] * expr.numel())
 
+    # variable bounds: inputs (torque, gantry acceleration, slacks) and, from stage 1 on,
+    # the gantry's stroke and velocity
+    u_lo, u_hi = np.full(nu, -np.inf), np.full(nu, np.inf)
+    if constrained:
+        u_lo[L.u["tau"]], u_hi[L.u["tau"]] = -margin, margin
+        u_lo[L.u["slack"]] = 0.0
+    else:
+        u_lo[L.u["slack"]] = u_hi[L.u["slack"]] = 0.0  # slacks fixed at 0
+    x_lo, x_hi = np.full(nx, -np.inf), np.full(nx, np.inf)
+    if L.gantry:
+        stroke = margin * gan.stroke_G
+        vmax = margin * gan.velocity_max_G
+        a_brake = margin * braking_acceleration(gan, design, geometry)
+        if constrained:
+            amax = margin * gan.acceleration_max_G
+            u_lo[L.u["a"]], u_hi[L.u["a"]] = -amax, amax
+            x_lo[L.x["p"]], x_hi[L.x["p"]] = -stroke, stroke
+            x_lo[L.x["v"]], x_hi[L.x["v"]] = -vmax, vmax
+        # with the centre acceleration alone, gravity must still press every wheel on
+        # (N ≥ 0 at zero torque for the lightest platform): then the lightest is the
+        # worst case for every skid and contact limit (docs/design.md §4)
+        N0_grav = N0 - np.linalg.solve(geometry.normals, [0.0, 0.0, design.preload])
+
+    inf = np.full(nx, np.inf)
     x_index[0] = add_var(X[0], -inf, inf)
     for k in range(N + 1):
         stage_k = k
-        xk = phys(X[k])
+        xk = X[k] * ca.DM(x_scale)  # physical units
+        XK = L.x.unpack(xk)
         if k < N:
-            # slacks: s ≥ 0 when constrained, fixed at 0 otherwise
-            u_index[k] = add_var(
-                U[k],
-                np.r_[np.full(3, -tau_hi), np.zeros(2)],
-                np.r_[np.full(3, tau_hi), np.full(2, s_hi)],
-            )
-            tau = ts * U[k][0:3]
-            slack = U[k][3:5]
-            x_index[k + 1] = add_var(X[k + 1], -inf, inf)
-            x_next = stage.F(xk, tau)
-            add_con(
-                ca.vertcat(x_next[0:19], x_next[SL_TPREV] / ts) - X[k + 1], 0.0, 0.0, "dynamics"
-            )
+            u_index[k] = add_var(U[k], u_lo, u_hi)
+            UK = L.u.unpack(U[k])
+            tau = ts * UK["tau"]
+            a_c = UK.get("a")
+            slack = UK["slack"]
+            ctrl = L.c.concat({"tau": tau, **({"a": a_c} if L.gantry else {})})
+            x_index[k + 1] = add_var(X[k + 1], x_lo, x_hi)
+            x_next = stage.F(xk, ctrl)
+            add_con(x_next / ca.DM(x_scale) - X[k + 1], 0.0, 0.0, "dynamics")
         else:
             tau = ca.DM.zeros(3)
+            a_c = ca.DM.zeros(3) if L.gantry else None
+            ctrl = ca.DM.zeros(L.c.size)
             slack = None
         # stage cost: weighted least squares, cost = Σ r² (r kept for Gauss–Newton)
-        e = stage.Y(xk, tau) - p_y[:, k]
+        e = stage.Y(xk, ctrl) - p_y[:, k]
         add_res(sw["weight_specific_force"] * e[0:3])
         add_res(sw["weight_angular_velocity"] * e[3:6])
-        add_res(sw["weight_rate_tracking"] * (xk[SL_W] - p_w[:, k]))
+        add_res(sw["weight_rate_tracking"] * (XK["omega"] - p_w[:, k]))
+        if L.gantry:
+            add_res(sw["weight_gantry_position"] * XK["p"])
+            add_res(sw["weight_gantry_velocity"] * XK["v"])
         if k < N:
             add_res(sw["weight_torque"] * tau)
-            add_res(sw["weight_torque_rate"] * (tau - xk[SL_TPREV]) / mpc.dt)
+            add_res(sw["weight_torque_rate"] * (tau - XK["tau_prev"]) / mpc.dt)
+            if L.gantry:
+                add_res(sw["weight_gantry_acceleration"] * a_c)
+                add_res(sw["weight_gantry_jerk"] * (a_c - XK["a_prev"]) / mpc.dt)
             if constrained:
                 add_res(sw["weight_tilt_rate"] * slack)
         if k == 0:  # a path constraint of stage 0, after its gap constraint (fatrop layout)
@@ -372,15 +453,41 @@ def build_problem(
         # path constraints of stage k
         if k < N:
             normal = ca.mtimes(ca.DM(G_tau), tau) + ca.DM(N0)
+            if L.gantry:
+                # the servo moves the centre acceleration from the previous command to
+                # this one during the period; N is affine in it, so the torque must meet
+                # the limits at both ends
+                normal = ca.horzcat(
+                    normal + ca.mtimes(ca.DM(G_acc), a_c),
+                    normal + ca.mtimes(ca.DM(G_acc), XK["a_prev"]),
+                )
+                normal = ca.vec(normal)
+                tau2 = ca.vertcat(tau, tau)
+            else:
+                tau2 = tau
             lim = margin * mu_r * normal
-            add_con(ca.vertcat(tau - lim, -tau - lim), -np.inf, 0.0, "skid")
+            add_con(ca.vertcat(tau2 - lim, -tau2 - lim), -np.inf, 0.0, "skid")
             add_con(normal, plat.normal_force_min, np.inf, "contact")
-            tilt_err = xk[4:6] - p_w[0:2, k]
+            if L.gantry and mpc.mass_uncertainty > 0:
+                add_con(
+                    ca.mtimes(ca.DM(G_acc), a_c) + ca.DM(N0_grav),
+                    0.0,
+                    np.inf,
+                    "translation_contact",
+                )
+            tilt_err = XK["omega"][0:2] - p_w[0:2, k]
             add_con(ca.vertcat(tilt_err - slack, -tilt_err - slack), -np.inf, thr, "tilt")
         if k >= 1:
-            R = quat_to_rotation(xk[SL_Q])
-            omega_wheels = ca.mtimes(ca.DM(Jinv), ca.mtimes(R, xk[SL_W]))
+            R = quat_to_rotation(XK["q"])
+            omega_wheels = ca.mtimes(ca.DM(Jinv), ca.mtimes(R, XK["omega"]))
             add_con(omega_wheels, -plat.wheel_speed_max, plat.wheel_speed_max, "wheel_speed")
+            if L.gantry:
+                add_con(
+                    recoverability(XK["p"], XK["v"], stroke, a_brake),
+                    -np.inf,
+                    0.0,
+                    "recoverability",
+                )
 
     residual = ca.vertcat(*res_parts)
     return MpcProblem(
@@ -403,4 +510,5 @@ def build_problem(
         residual_stage=np.asarray(r_stage, dtype=int),
         sqrt_weights=np.sqrt([getattr(mpc, name) for name in WEIGHT_NAMES]),
         stage=stage,
+        x_scale=x_scale,
     )

@@ -51,7 +51,12 @@ TRAJECTORY_COLUMNS = (
     + [f"normal_force_{i}" for i in (1, 2, 3)]
     + [f"tau_applied_{i}" for i in (1, 2, 3)]
     + ["solve_time_ms", "iterations", "success", "fallback", "limited"]
+    + [f"gantry_{a}" for a in "xyz"]
+    + [f"gantry_v{a}" for a in "xyz"]
+    + [f"gantry_a{a}" for a in "xyz"]
 )
+#: ``commands.csv`` columns: wheel torques [N·m] and gantry accelerations [m/s², G].
+COMMAND_COLUMNS = ["t", "tau_1", "tau_2", "tau_3", "gantry_ax", "gantry_ay", "gantry_az"]
 
 
 def _fmt(x: float) -> str:
@@ -76,6 +81,9 @@ def trajectory_table(r: SimulationResult) -> np.ndarray:
             r.success,
             r.fallback,
             r.limited,
+            r.gantry_p,
+            r.gantry_v,
+            r.gantry_a,
         ]
     )
 
@@ -118,8 +126,8 @@ def fill_run_dir(
     """Write the run files into the (staging) directory ``d``."""
     _write_csv(
         d / "commands.csv",
-        ["t", "tau_1", "tau_2", "tau_3"],
-        np.column_stack([result.t, result.tau_cmd]),
+        COMMAND_COLUMNS,
+        np.column_stack([result.t, result.tau_cmd, result.gantry_a_cmd]),
     )
     _write_csv(d / "trajectory.csv", TRAJECTORY_COLUMNS, trajectory_table(result))
     run = {
@@ -132,6 +140,8 @@ def fill_run_dir(
             "metadata": profile.metadata,
         },
         "dt": result.dt,
+        "platform": config.platform.to_dict(),
+        "gantry": config.to_dict()["gantry"],
         "config": config.to_dict(),
         "controller_settings": result.settings,
         "metrics": metrics.to_dict(),
@@ -165,7 +175,7 @@ def write_run(
 class RunFiles:
     """A run directory read back: commands, trajectory columns and run.json."""
 
-    commands: np.ndarray  # (n, 4): t, tau_1..3
+    commands: np.ndarray  # (n, 7): t, tau_1..3, gantry_ax..az (older runs: (n, 4))
     trajectory: dict[str, np.ndarray]
     run: dict[str, Any]
 

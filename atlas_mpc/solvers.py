@@ -189,7 +189,6 @@ class RtiSolver:
 
     def __init__(self, problem: MpcProblem, params: SolverParams) -> None:
         from atlas_mpc.codegen import compiled
-        from atlas_mpc.ocp import NU, NX
 
         self.problem = problem
         self.params = params
@@ -208,8 +207,8 @@ class RtiSolver:
         N = problem.horizon_steps
         opts = {
             "N": N,
-            "nx": [NX] * (N + 1),
-            "nu": [NU] * N + [0],
+            "nx": [problem.layouts.nx] * (N + 1),
+            "nu": [problem.layouts.nu] * N + [0],
             "ng": list(problem.path_constraints_per_stage),
             "error_on_fail": False,
             # absolute tolerances: the relative ones are never met on this scaling

@@ -150,7 +150,8 @@ def test_compare_writes_metrics_and_headless_report(tmp_path):
         for c in metrics[stem]:
             assert (out / stem / c / "run.json").exists()
     page = (out / "report.html").read_text()
-    assert page.count("<img src='data:image/png;base64,") == 8
+    # per profile: perceived motion, torques, attitude, gantry, solve times
+    assert page.count("<img src='data:image/png;base64,") == 10
     for word in ("slow_roll", "fast_roll", "mpc", "lqr", "washout"):
         assert word in page
     assert metrics["fast_roll"]["washout"]["violations"] > 0

@@ -25,6 +25,7 @@ from helpers import fast_config, roll_step_profile
 
 from atlas_mpc.cli import main
 from atlas_mpc.config import Config, SimulationParams, config_from_dict, load_config
+from atlas_mpc.controllers.base import PlatformState
 from atlas_mpc.controllers.mpc import MpcController
 from atlas_mpc.controllers.safety import SafetyCheck
 from atlas_mpc.errors import AtlasMpcError, ConfigError
@@ -512,7 +513,7 @@ def test_safety_check_predicts_the_plant_wheel_speed_and_stops_at_the_limit():
     w_target = np.array([0.97 * cfg.platform.wheel_speed_max, 0.0, 0.0])
     omega_B = np.linalg.solve(K, w_target)
     tau = 150.0 * np.sign(w_target[0]) * np.array([1.0, 0, 0])
-    safe = safety.check(q, omega_B, tau)
+    safe = safety.check(PlatformState(q=q, omega_B=omega_B), tau)
     assert safe.limited and "wheel speed" in safe.reason
     x = plant.step(np.r_[q, omega_B], plant.traction(safe.tau).tau, cfg.mpc.dt)
     w_next = K @ (x[4:7])

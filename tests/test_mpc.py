@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 from helpers import fast_config, roll_step_profile
 
-from atlas_mpc.config import SimulationParams, SolverParams
+from atlas_mpc.config import GantryParams, SimulationParams, SolverParams
 from atlas_mpc.controllers.mpc import MpcController
 from atlas_mpc.jobs import cue, replay
 from atlas_mpc.metrics import run_metrics
-from atlas_mpc.ocp import NX, SL_TPREV, SL_V, build_problem, rest_state
+from atlas_mpc.ocp import build_problem, rest_state
 from atlas_mpc.platform.contact import feasible_torque_scale
 from atlas_mpc.profilegen.synthetic import car_braking
 from atlas_mpc.profiles import Profile
@@ -25,66 +25,95 @@ LQ_TOL = 1e-6
 REPLAY_TOL = 1e-9
 
 
-def test_unconstrained_linearised_mpc_equals_finite_horizon_lq():
-    """Without inequalities and on the model linearised about rest, the NLP's first torque
-    equals the finite-horizon LQ optimum, solved independently as a linear least-squares
-    problem over the stacked input sequence."""
-    cfg = dataclasses.replace(fast_config(8), solver=SolverParams(tol=1e-12, max_iter=50))
+@pytest.mark.parametrize("gantry", [False, True], ids=["3dof", "6dof"])
+def test_unconstrained_linearised_mpc_equals_finite_horizon_lq(gantry):
+    """Without inequalities and on the model linearised about rest, the NLP's first
+    command (torques and, with the gantry, accelerations) equals the finite-horizon LQ
+    optimum, solved independently as a linear least-squares problem over the stacked
+    input sequence."""
+    cfg = dataclasses.replace(
+        fast_config(8),
+        solver=SolverParams(tol=1e-12, max_iter=50),
+        gantry=GantryParams(enabled=gantry),
+    )
     pr = build_problem(cfg, constrained=False, linearised_about_rest=True)
     N, mpc = pr.horizon_steps, cfg.mpc
     st = pr.stage
+    L = st.layouts
+    nc = L.c.size
     rng = np.random.default_rng(7)
     x0 = rest_state(st)
-    x0[1:4] += [0.01, -0.02, 0.005]
-    x0[4:7] += [0.02, -0.01, 0.03]
-    x0[SL_V] += rng.normal(scale=0.01, size=12)
-    x0[SL_TPREV] = [5.0, -3.0, 2.0]
-    y_ref = np.tile(np.asarray(st.Y(rest_state(st), np.zeros(3))).ravel(), (N + 1, 1))
+    x0[L.x["q"]][1:4] += [0.01, -0.02, 0.005]
+    x0[L.x["omega"]] += [0.02, -0.01, 0.03]
+    x0[L.x["x_v"]] += rng.normal(scale=0.01, size=12)
+    x0[L.x["tau_prev"]] = [5.0, -3.0, 2.0]
+    if gantry:
+        x0[L.x["p"]] = [0.1, -0.2, 0.05]
+        x0[L.x["v"]] = [0.0, 0.1, -0.05]
+        x0[L.x["a_prev"]] = [0.5, 0.0, -0.2]
+    y_ref = np.tile(np.asarray(st.Y(rest_state(st), np.zeros(nc))).ravel(), (N + 1, 1))
     y_ref += rng.normal(scale=0.05, size=y_ref.shape)
     w_ref = rng.normal(scale=0.02, size=(N + 1, 3))
+    sq = {k: np.sqrt(getattr(mpc, k)) for k in dir(mpc) if k.startswith("weight_")}
 
     def residual(U: np.ndarray) -> np.ndarray:
         x, r = x0.copy(), []
         for k in range(N + 1):
-            tau = U[k] if k < N else np.zeros(3)
-            e = np.asarray(st.Y(x, tau)).ravel() - y_ref[k]
+            c = U[k] if k < N else np.zeros(nc)
+            X, C = L.x.unpack(x), L.c.unpack(c)
+            e = np.asarray(st.Y(x, c)).ravel() - y_ref[k]
             r += [
-                np.sqrt(mpc.weight_specific_force) * e[:3],
-                np.sqrt(mpc.weight_angular_velocity) * e[3:],
-                np.sqrt(mpc.weight_rate_tracking) * (x[4:7] - w_ref[k]),
+                sq["weight_specific_force"] * e[:3],
+                sq["weight_angular_velocity"] * e[3:],
+                sq["weight_rate_tracking"] * (X["omega"] - w_ref[k]),
             ]
+            if gantry:
+                r += [sq["weight_gantry_position"] * X["p"], sq["weight_gantry_velocity"] * X["v"]]
             if k < N:
                 r += [
-                    np.sqrt(mpc.weight_torque) * tau,
-                    np.sqrt(mpc.weight_torque_rate) * (tau - x[SL_TPREV]) / mpc.dt,
+                    sq["weight_torque"] * C["tau"],
+                    sq["weight_torque_rate"] * (C["tau"] - X["tau_prev"]) / mpc.dt,
                 ]
-                x = np.asarray(st.F(x, tau)).ravel()
+                if gantry:
+                    r += [
+                        sq["weight_gantry_acceleration"] * C["a"],
+                        sq["weight_gantry_jerk"] * (C["a"] - X["a_prev"]) / mpc.dt,
+                    ]
+                x = np.asarray(st.F(x, c)).ravel()
         return np.concatenate(r)
 
-    r0 = residual(np.zeros((N, 3)))
-    M = np.column_stack([residual(np.eye(3 * N)[i].reshape(N, 3)) - r0 for i in range(3 * N)])
-    U_lq = np.linalg.lstsq(M, -r0, rcond=None)[0].reshape(N, 3)
+    r0 = residual(np.zeros((N, nc)))
+    M = np.column_stack([residual(np.eye(nc * N)[i].reshape(N, nc)) - r0 for i in range(nc * N)])
+    U_lq = np.linalg.lstsq(M, -r0, rcond=None)[0].reshape(N, nc)
 
     res = NlpSolver(pr, cfg.solver).solve(
         pr.pack_parameters(x0, y_ref, w_ref), pr.initial_guess(x0)
     )
     assert res.success
     _, taus = pr.unpack(res.w)
-    assert np.max(np.abs(U_lq[0])) > 1.0  # a non-trivial move
-    np.testing.assert_allclose(taus[0], U_lq[0], rtol=LQ_TOL, atol=LQ_TOL * 10)
-    np.testing.assert_allclose(taus, U_lq, rtol=1e-5, atol=1e-4)
+    assert np.max(np.abs(U_lq[0, 0:3])) > 1.0  # a non-trivial move
+    np.testing.assert_allclose(taus[0], U_lq[0, 0:3], rtol=LQ_TOL, atol=LQ_TOL * 10)
+    np.testing.assert_allclose(taus, U_lq[:, 0:3], rtol=1e-5, atol=1e-4)
+    if gantry:
+        acc = pr.accelerations(res.w)
+        assert np.max(np.abs(U_lq[0, 3:6])) > 1e-3
+        np.testing.assert_allclose(acc[0], U_lq[0, 3:6], rtol=LQ_TOL, atol=LQ_TOL)
 
 
 def test_problem_is_inspectable():
     """The NLP is data: stage-by-stage variable order and named constraint groups."""
     pr = build_problem(fast_config(5))
-    assert pr.x_index.shape == (6, NX) and pr.u_index.shape == (5, 5)
+    L = pr.layouts
+    assert pr.x_index.shape == (6, L.nx) and pr.u_index.shape == (5, L.nu)
     assert np.all(
         np.diff(np.concatenate([np.r_[pr.x_index[k], pr.u_index[k]] for k in range(5)])) == 1
     )
     n_g = pr.g.numel()
     assert sorted(np.concatenate(list(pr.g_groups.values())).tolist()) == list(range(n_g))
-    assert pr.g_groups["skid"].size == 6 * 5 and pr.g_groups["wheel_speed"].size == 3 * 5
+    # skid at both ends of the gantry's acceleration transition
+    assert pr.g_groups["skid"].size == 12 * 5 and pr.g_groups["wheel_speed"].size == 3 * 5
+    assert pr.g_groups["recoverability"].size == 6 * 5
+    assert pr.g_groups["translation_contact"].size == 3 * 5
 
 
 def test_hard_profile_activates_limits_without_plant_violations():
@@ -170,8 +199,9 @@ def test_solver_failure_falls_back_to_shifted_plan(monkeypatch):
     assert m.fallbacks == 4 and m.solver_failures == 4
     assert m.violations == 0
     g = ctrl.problem.stage.platform.geometry
-    for tau in result.tau_cmd:
-        assert feasible_torque_scale(cfg.platform, g, tau) == 1.0
+    for tau, a_cmd, a_now in zip(result.tau_cmd, result.gantry_a_cmd, result.gantry_a, strict=True):
+        for a in (a_cmd, a_now):  # both ends of the gantry's transition
+            assert feasible_torque_scale(cfg.platform, g, tau, accel_centre_G=a) == 1.0
 
 
 def test_exception_in_solver_is_a_failure_not_a_crash(monkeypatch):

@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 from helpers import fast_config, roll_step_profile
 
-from atlas_mpc.config import Config, SolverParams
+from atlas_mpc.config import Config, GantryParams, MpcParams, SolverParams
 from atlas_mpc.controllers.mpc import MpcController
 from atlas_mpc.errors import ConfigError
 from atlas_mpc.metrics import run_metrics
-from atlas_mpc.ocp import NX, build_problem, rest_state
+from atlas_mpc.ocp import build_problem, rest_state
 from atlas_mpc.simulation import simulate
 from atlas_mpc.solvers import NlpSolver, RtiSolver
 
@@ -26,7 +26,7 @@ SQP_TOL = 1e-3
 def _problem_data(config, linear):
     pr = build_problem(config, linearised_about_rest=linear)
     x0 = rest_state(pr.stage)
-    x0[4] = 0.3  # initial roll rate [rad/s]
+    x0[pr.layouts.x["omega"].start] = 0.3  # initial roll rate [rad/s]
     N = pr.horizon_steps
     y = np.zeros((N + 1, 6))
     y[:, 2] = 9.80665
@@ -36,8 +36,9 @@ def _problem_data(config, linear):
 
 def test_rti_on_linear_problem_equals_ipopt():
     """Gauss–Newton SQP solves the linearised (LQ) problem exactly: IPOPT's torques; and
-    the IPOPT optimum is a fixed point of one warm real-time iteration."""
-    cfg = fast_config(12)
+    the IPOPT optimum is a fixed point of one warm real-time iteration. (The sphere
+    alone: the gantry's recoverability constraint is not linear.)"""
+    cfg = dataclasses.replace(fast_config(12), gantry=GantryParams(enabled=False))
     pr, p, x0 = _problem_data(cfg, linear=True)
     w0 = pr.initial_guess(x0)
     ref = NlpSolver(pr, SolverParams(name="ipopt", tol=1e-10)).solve(p, w0)
@@ -109,7 +110,10 @@ def test_default_preset_is_real_time():
     """The shipped default is the real-time preset, with an unlimited budget."""
     s = Config().solver
     assert s.name == "rti" and s.sqp_iterations == 1 and math.isinf(s.time_budget_ms)
-    assert NX == 22
+    assert (
+        build_problem(dataclasses.replace(Config(), mpc=MpcParams(horizon_steps=2))).layouts.nx
+        == 31
+    )
 
 
 def test_compiled_function_is_cached(tmp_path, monkeypatch):
@@ -150,8 +154,9 @@ def test_no_compiler_falls_back_with_warning(monkeypatch):
 
 def test_dompc_implementation_matches_ipopt():
     """do-mpc on the same problem (built from its per-stage view) gives IPOPT's closed loop:
-    the same E to 1e-4 and torques within 0.5 N·m (do-mpc puts the wheel-speed rows on
-    stages 0…N−1 instead of 1…N)."""
+    the same E to 1e-3 and torques within 0.5 N·m (do-mpc puts the wheel-speed and the
+    gantry's recoverability rows and state bounds on stages 0…N−1 instead of 1…N, so it
+    lacks the terminal ones)."""
     pytest.importorskip("do_mpc", reason="do-mpc not installed (pip install -e '.[dompc]')")
     from atlas_mpc.dompc import DoMpcSolver
 
@@ -163,7 +168,7 @@ def test_dompc_implementation_matches_ipopt():
     ref = simulate(cfg, prof, MpcController(cfg, prof))
     m, m_ref = run_metrics(res, cfg), run_metrics(ref, cfg)
     assert m.solver_failures == 0 and m.violations == 0
-    assert m.score.E == pytest.approx(m_ref.score.E, rel=1e-4)
+    assert m.score.E == pytest.approx(m_ref.score.E, rel=1e-3)
     np.testing.assert_allclose(res.tau_cmd, ref.tau_cmd, atol=0.5)
 
 

@@ -1,11 +1,56 @@
-"""The controller interface and the typed result of one control step."""
+"""The controller interface: what a controller measures, and the typed result of one
+control step."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
+
+from atlas_mpc.layout import PLANT_STATE
+
+
+def _zeros3() -> np.ndarray:
+    return np.zeros(3)
+
+
+@dataclass(frozen=True)
+class PlatformState:
+    """The measured platform at the start of a control period.
+
+    Attributes
+    ----------
+    q : (4,) ndarray
+        Sphere attitude, unit quaternion B → G.
+    omega_B : (3,) ndarray
+        Sphere body rates [rad/s], B.
+    p_G, v_G, a_G : (3,) ndarray
+        Gantry position [m], velocity [m/s] and actual acceleration [m/s²] of the
+        sphere centre, G (zeros when the gantry is off).
+    """
+
+    q: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0, 0.0]))
+    omega_B: np.ndarray = field(default_factory=_zeros3)
+    p_G: np.ndarray = field(default_factory=_zeros3)
+    v_G: np.ndarray = field(default_factory=_zeros3)
+    a_G: np.ndarray = field(default_factory=_zeros3)
+
+    @classmethod
+    def from_vector(cls, x: np.ndarray) -> PlatformState:
+        """From the plant's state vector (:data:`atlas_mpc.layout.PLANT_STATE`)."""
+        parts = PLANT_STATE.unpack(np.asarray(x, dtype=float))
+        return cls(
+            q=parts["q"].copy(),
+            omega_B=parts["omega"].copy(),
+            p_G=parts["p"].copy(),
+            v_G=parts["v"].copy(),
+            a_G=parts["a"].copy(),
+        )
+
+    def to_vector(self) -> np.ndarray:
+        """The plant's state vector."""
+        return PLANT_STATE.pack(q=self.q, omega=self.omega_B, p=self.p_G, v=self.v_G, a=self.a_G)
 
 
 @dataclass(frozen=True)
@@ -16,6 +61,9 @@ class ControlStep:
     ----------
     tau : (3,) ndarray
         Wheel torque command [N·m], held for one period; always within the limits.
+    accel_G : (3,) ndarray
+        Gantry acceleration command [m/s², G], held for one period (zeros when the
+        gantry is off).
     step_time_ms : float
         Wall time of the whole step (packing, solve, unpacking, checks) [ms].
     success : bool
@@ -34,6 +82,7 @@ class ControlStep:
 
     tau: np.ndarray
     step_time_ms: float
+    accel_G: np.ndarray = field(default_factory=_zeros3)
     success: bool = True
     status: str = "ok"
     iterations: int = 0
@@ -43,14 +92,15 @@ class ControlStep:
 
 
 class Controller(Protocol):
-    """Anything that turns the measured sphere state into wheel torques."""
+    """Anything that turns the measured platform state into wheel torque and gantry
+    commands."""
 
     name: str
 
-    def reset(self, q: np.ndarray, omega_B: np.ndarray) -> None:
+    def reset(self, state: PlatformState) -> None:
         """Prepare a new run from the plant's initial state."""
 
-    def step(self, k: int, q: np.ndarray, omega_B: np.ndarray) -> ControlStep:
+    def step(self, k: int, state: PlatformState) -> ControlStep:
         """Command for control step ``k`` (time ``t_k``) from the measured state."""
         ...
 

@@ -21,7 +21,7 @@ import control as ct
 import numpy as np
 
 from atlas_mpc.config import Config
-from atlas_mpc.controllers.base import ControlStep
+from atlas_mpc.controllers.base import ControlStep, PlatformState
 from atlas_mpc.controllers.safety import SafetyCheck
 from atlas_mpc.controllers.washout import WashoutTrajectory, washout_trajectory
 from atlas_mpc.platform import AtlasPlatform
@@ -56,6 +56,18 @@ def lqr_gain(config: Config) -> tuple[np.ndarray, ct.StateSpace]:
     return np.asarray(K), sysd
 
 
+def gantry_gain(config: Config) -> np.ndarray:
+    """Discrete LQR gain (1×2) of one gantry axis, ``a = a_ref − K [p − p_ref, v − v_ref]``
+    (double integrator, zero-order hold at the control period, Bryson weights)."""
+    A = np.array([[0.0, 1.0], [0.0, 0.0]])
+    B = np.array([[0.0], [1.0]])
+    sysd = ct.sample_system(ct.ss(A, B, np.eye(2), np.zeros((2, 1))), config.mpc.dt, "zoh")
+    lq = config.lqr
+    Q = np.diag([1 / lq.gantry_position_error**2, 1 / lq.gantry_velocity_error**2])
+    K, _, _ = ct.dlqr(sysd, Q, np.array([[1 / lq.gantry_acceleration**2]]))
+    return np.asarray(K)
+
+
 class LqrController:
     """LQR tracking of the washout trajectory with inverse-dynamics feed-forward."""
 
@@ -65,10 +77,11 @@ class LqrController:
         self.config = config
         self.model = AtlasPlatform(config.platform, config.mpc.kinematics)
         self.K, _ = lqr_gain(config)
+        self.K_gantry = gantry_gain(config) if config.gantry.enabled else None
         self.safety = SafetyCheck(config)
         self.reference: WashoutTrajectory = washout_trajectory(config, profile)
 
-    def reset(self, q: np.ndarray, omega_B: np.ndarray) -> None:
+    def reset(self, state: PlatformState) -> None:
         pass
 
     def settings(self) -> dict:
@@ -78,10 +91,12 @@ class LqrController:
             "lqr": d["lqr"],
             "washout": d["washout"],
             "gain": self.K.tolist(),
+            "gantry_gain": None if self.K_gantry is None else self.K_gantry.tolist(),
         }
 
-    def step(self, k: int, q: np.ndarray, omega_B: np.ndarray) -> ControlStep:
+    def step(self, k: int, state: PlatformState) -> ControlStep:
         t0 = time.perf_counter()
+        q, omega_B = state.q, state.omega_B
         ref = self.reference
         k = min(k, ref.q.shape[0] - 1)
         q_d, w_d, a_d = ref.q[k], ref.omega_B[k], ref.alpha_B[k]
@@ -94,9 +109,14 @@ class LqrController:
         tau = np.linalg.solve(T, R @ (T @ tau_fb_rest))
         if self.config.lqr.feedforward:
             tau = tau + self.model.inverse_dynamics(q_d, R_d @ w_d, R_d @ a_d)
-        safe = self.safety.check(q, omega_B, tau)
+        accel = np.zeros(3)
+        if self.K_gantry is not None:
+            e = np.vstack([state.p_G - ref.p_G[k], state.v_G - ref.v_G[k]])  # (2, 3)
+            accel = ref.a_G[k] - (self.K_gantry @ e).ravel()
+        safe = self.safety.check(state, tau, accel)
         return ControlStep(
             tau=safe.tau,
+            accel_G=safe.accel_G,
             step_time_ms=1e3 * (time.perf_counter() - t0),
             status=f"limited ({safe.reason})" if safe.limited else "ok",
             limited=safe.limited,

@@ -27,9 +27,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from atlas_mpc.config import Config, Preview
-from atlas_mpc.controllers.base import ControlStep
+from atlas_mpc.controllers.base import ControlStep, PlatformState
 from atlas_mpc.controllers.safety import SafeCommand, SafetyCheck
-from atlas_mpc.ocp import NX, SL_TPREV, SL_V, MpcProblem, build_problem, rest_state
+from atlas_mpc.ocp import MpcProblem, build_problem, rest_state
+from atlas_mpc.platform.gantry import lag_augmented
 from atlas_mpc.profiles import Profile
 from atlas_mpc.solvers import NlpSolver, RtiSolver, SolveResult, make_solver
 
@@ -98,51 +99,72 @@ class MpcController:
         u_ref = np.hstack([profile.f_ref, profile.omega_ref])
         self.preview = ReferencePreview(self.problem, u_ref, config.mpc.preview)
         self.safety = SafetyCheck(config)
-        self.reset(np.array([1.0, 0, 0, 0]), np.zeros(3))
+        self.reset(PlatformState())
 
-    def reset(self, q: np.ndarray, omega_B: np.ndarray) -> None:
-        x = rest_state(self.problem.stage)
-        x[0:4], x[4:7] = q, omega_B
-        u_v = np.asarray(self.problem.stage.vestibular_input(x, np.zeros(3))).ravel()
-        self._x_v = self.problem.stage.vestibular.steady_state(u_v)
-        self._last: tuple[np.ndarray, np.ndarray] | None = None  # (x, τ) of previous step
+    def reset(self, state: PlatformState) -> None:
+        stage = self.problem.stage
+        L = stage.layouts
+        x = rest_state(stage)
+        x[L.x["q"]], x[L.x["omega"]] = state.q, state.omega_B
+        if L.gantry:
+            x[L.x["p"]], x[L.x["v"]] = lag_augmented(
+                state.p_G, state.v_G, state.a_G, self.config.gantry.lag_time_constant
+            )
+        c0 = L.c.pack(a=state.a_G) if L.gantry else np.zeros(L.c.size)
+        u_v = np.asarray(stage.vestibular_input(x, c0)).ravel()
+        self._x_v = stage.vestibular.steady_state(u_v)
+        self._last: tuple[np.ndarray, np.ndarray] | None = None  # (x, c) of previous step
         self._tau_prev = np.zeros(3)
+        self._a_prev = np.zeros(3)
         self._w: np.ndarray | None = None
         self._lam_g: np.ndarray | None = None
         self._lam_w: np.ndarray | None = None
-        self._plan: np.ndarray | None = None  # torques of the last accepted plan (N, 3)
+        # the last accepted plan: torques (N, 3) [N·m] and gantry accelerations (N, 3)
+        self._plan: tuple[np.ndarray, np.ndarray] | None = None
         self._plan_age = 0  # steps since that plan was computed
         self._failures = 0  # unusable solves in a row
         self._started = False  # a solve has been accepted (the start-up is over)
         self.last_solution: SolveResult | None = None
 
     def settings(self) -> dict:
+        d = self.config.to_dict()
         return {
             "controller": "mpc",
-            "mpc": self.config.to_dict()["mpc"],
-            "solver": self.config.to_dict()["solver"],
+            "mpc": d["mpc"],
+            "solver": d["solver"],
+            "gantry": d["gantry"],
+            "n_states": self.problem.layouts.nx,
             "n_variables": int(self.problem.w.numel()),
             "n_constraints": int(self.problem.g.numel()),
         }
 
-    def state_vector(self, q: np.ndarray, omega_B: np.ndarray) -> np.ndarray:
+    def state_vector(self, state: PlatformState) -> np.ndarray:
         """The NLP's initial state from the measurement and the controller's memory."""
         stage = self.problem.stage
+        L = stage.layouts
         if self._last is not None:
-            x_prev, tau_prev = self._last
-            u_v = np.asarray(stage.vestibular_input(x_prev, tau_prev)).ravel()
+            x_prev, c_prev = self._last
+            u_v = np.asarray(stage.vestibular_input(x_prev, c_prev)).ravel()
             self._x_v = stage.vestibular.A @ self._x_v + stage.vestibular.B @ u_v
-        x = np.empty(NX)
-        x[0:4] = q / np.linalg.norm(q)
-        x[4:7] = omega_B
-        x[SL_V] = self._x_v
-        x[SL_TPREV] = self._tau_prev
-        return x
+        parts = {
+            "q": state.q / np.linalg.norm(state.q),
+            "omega": state.omega_B,
+            "x_v": self._x_v,
+            "tau_prev": self._tau_prev,
+        }
+        if L.gantry:
+            # the planned gantry states are the lag-augmented ones (platform.gantry)
+            z, w = lag_augmented(
+                state.p_G, state.v_G, state.a_G, self.config.gantry.lag_time_constant
+            )
+            parts.update(p=z, v=w, a_prev=self._a_prev)
+        return L.x.pack(parts)
 
-    def step(self, k: int, q: np.ndarray, omega_B: np.ndarray) -> ControlStep:
+    def step(self, k: int, state: PlatformState) -> ControlStep:
         t0 = time.perf_counter()
         pr = self.problem
-        x0 = self.state_vector(q, omega_B)
+        L = pr.layouts
+        x0 = self.state_vector(state)
         y_ref, w_ref = self.preview.window(k)
         p = pr.pack_parameters(x0, y_ref, w_ref)
         start_up = self._w is None and not self._started
@@ -150,33 +172,34 @@ class MpcController:
             w0 = pr.initial_guess(x0)
         else:
             w0 = self._w.copy()
-            w0[pr.x_index[0]] = p[:NX]  # the packed (scaled) initial state
+            w0[pr.x_index[0]] = p[: L.nx]  # the packed (scaled) initial state
         res = self._solve(p, w0)
         self.last_solution = res
         # the first step is the start-up solve (not under the real-time budget)
         over_budget = not start_up and 1e3 * res.solve_time_s > self.config.solver.time_budget_ms
         usable = res.success and not over_budget and _finite(res)
-        taus = pr.unpack(res.w)[1] if usable else None
-        if taus is not None and not np.all(np.isfinite(taus)):
-            usable = False
+        if usable:
+            taus, accels = pr.unpack(res.w)[1], pr.accelerations(res.w)
+            usable = bool(np.all(np.isfinite(taus)) and np.all(np.isfinite(accels)))
         status = res.status
         if usable:
-            tau_req = taus[0]
-            self._plan, self._plan_age = taus, 0
+            self._plan, self._plan_age = (taus, accels), 0
             self._failures = 0
             self._w, self._lam_g, self._lam_w = pr.shift(res.w), res.lam_g, res.lam_w
             self._started = True
-            safe = self.safety.check(q, omega_B, tau_req)
+            safe = self.safety.check(state, taus[0], accels[0])
         else:
-            safe = self._fallback(x0, q, omega_B)
+            safe = self._fallback(x0, state)
             if over_budget:
                 status += " (over budget)"
             elif res.success:
                 status += " (non-finite solution)"
-        self._tau_prev = safe.tau
-        self._last = (x0, safe.tau)
+        self._tau_prev, self._a_prev = safe.tau, safe.accel_G
+        c = L.c.pack(tau=safe.tau, **({"a": safe.accel_G} if L.gantry else {}))
+        self._last = (x0, c)
         return ControlStep(
             tau=safe.tau,
+            accel_G=safe.accel_G,
             step_time_ms=1e3 * (time.perf_counter() - t0),
             success=res.success and _finite(res),
             status=status if not safe.reason else f"{status}; {safe.reason}",
@@ -203,12 +226,12 @@ class MpcController:
                 solve_time_s=time.perf_counter() - t0,
             )
 
-    def _fallback(self, x0: np.ndarray, q: np.ndarray, omega_B: np.ndarray) -> SafeCommand:
+    def _fallback(self, x0: np.ndarray, state: PlatformState) -> SafeCommand:
         """The command when the solve is not used (failed, late, non-finite).
 
         The last accepted plan is followed for at most ``mpc.fallback_plan_steps``
-        steps, then the brake to rest; either is checked by the safety layer. The warm
-        start is the shifted last accepted solution; after
+        steps, then the brake to rest (sphere and gantry); either is checked by the
+        safety layer. The warm start is the shifted last accepted solution; after
         :data:`RESTART_AFTER_FAILURES` failures in a row it is rebuilt from the measured
         state (zero multipliers), so a poisoned iterate can never persist.
         """
@@ -223,12 +246,13 @@ class MpcController:
             self._w = pr.shift(self._w)
         plan_ok = (
             self._plan is not None
-            and self._plan_age < self._plan.shape[0]
+            and self._plan_age < self._plan[0].shape[0]
             and self._plan_age <= self.config.mpc.fallback_plan_steps
         )
         if plan_ok:
-            return self.safety.check(q, omega_B, self._plan[self._plan_age])
-        return self.safety.brake(q, omega_B)
+            taus, accels = self._plan
+            return self.safety.check(state, taus[self._plan_age], accels[self._plan_age])
+        return self.safety.brake(state)
 
 
 def _finite(res: SolveResult) -> bool:

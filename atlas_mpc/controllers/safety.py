@@ -16,22 +16,40 @@ No torque reaches the wheels without :meth:`SafetyCheck.check`:
    limit (the gyroscopic drift or a speed already too high), the brake replaces the
    command.
 
+With the gantry, the acceleration command is checked first: clipped to
+``(1 − m) acceleration_max``, held to the velocity limit one period ahead (on the
+lag-augmented states, for which the double integrator is exact), replaced by
+the gantry's brake on any axis whose next state would not be recoverable
+(docs/design.md §8), and scaled so that the centre acceleration alone leaves every
+wheel at least ``N_min``; the torque check then uses the normal forces with that
+acceleration.
+
 The brake asks for the body-frame deceleration ``Λ_B = −Ω_B / T_brake`` (the gyroscopic
 moment included, so that every body rate decays together) and is scaled into the same
 limits. Its moment does negative work for any scale ``s > 0``,
 ``Ω_Bᵀ M_B = −s Ω_Bᵀ I_B Ω_B / T_brake < 0`` (``Ω_B ⊥ Ω_B × I_B Ω_B``), so the kinetic
-energy falls at every step and the sphere comes to rest within its limits.
+energy falls at every step and the sphere comes to rest within its limits. The
+gantry's brake decelerates each moving axis at the recoverability deceleration (no more
+than stops it in one period), so it stops inside its stroke.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from atlas_mpc.config import Config
+from atlas_mpc.controllers.base import PlatformState
 from atlas_mpc.platform import AtlasPlatform
-from atlas_mpc.platform.contact import feasible_torque_scale, worst_case_params
+from atlas_mpc.platform.contact import feasible_torque_scale, normal_force_map, worst_case_params
+from atlas_mpc.platform.gantry import (
+    brake_command,
+    braking_acceleration,
+    double_integrator_step,
+    lag_augmented,
+    recoverability,
+)
 from atlas_mpc.rotations import quat_to_rotation
 
 #: Time constant of the brake to rest [s].
@@ -48,6 +66,8 @@ class SafeCommand:
     ----------
     tau : (3,) ndarray
         Wheel torques to send [N·m]; within every limit.
+    accel_G : (3,) ndarray
+        Gantry acceleration to send [m/s², G] (zeros without the gantry).
     limited : bool
         The request was scaled down or replaced.
     braked : bool
@@ -58,6 +78,7 @@ class SafeCommand:
 
     tau: np.ndarray
     limited: bool
+    accel_G: np.ndarray = field(default_factory=lambda: np.zeros(3))
     braked: bool = False
     reason: str = ""
 
@@ -83,6 +104,15 @@ class SafetyCheck:
         self.dt = mpc.dt
         self._K_exact = np.linalg.inv(self.model.geometry.jacobian("exact"))  # ω = K Ω_G
         self.wheel_speed_limit = (1.0 - self.margin) * self.params.wheel_speed_max
+        self.gantry = config.gantry if config.gantry.enabled else None
+        if self.gantry is not None:
+            k = 1.0 - self.margin
+            self.stroke = k * self.gantry.stroke_G
+            self.velocity_max = k * self.gantry.velocity_max_G
+            self.acceleration_max = k * self.gantry.acceleration_max_G
+            self.a_brake = k * braking_acceleration(self.gantry, self.params, self.model.geometry)
+            N0, _, G_acc = normal_force_map(self.params, self.model.geometry)
+            self._N0, self._G_acc = N0, G_acc
 
     def wheel_speeds(self, q: np.ndarray, omega_B: np.ndarray) -> np.ndarray:
         """``ω = K R(q) Ω_B`` [rad/s] (exact kinematics)."""
@@ -111,33 +141,101 @@ class SafetyCheck:
                 s = min(s, (-W - ai) / bi)
         return max(0.0, s)
 
-    def check(self, q: np.ndarray, omega_B: np.ndarray, tau: np.ndarray) -> SafeCommand:
-        """The command to send for the request ``tau`` at the measured state."""
+    def _check_gantry(self, state: PlatformState, accel: np.ndarray) -> tuple[np.ndarray, str]:
+        """The gantry command after its checks (module docstring) and why it changed."""
+        if self.gantry is None:
+            return np.zeros(3), ""
+        a = np.asarray(accel, dtype=float).ravel()
+        if a.shape != (3,) or not np.all(np.isfinite(a)):
+            brake = brake_command(*self._augmented(state), self.dt, self.a_brake)
+            return self._contact_limited(brake)[0], "gantry brake"
+        reason = ""
+        a_req = a.copy()
+        a = np.clip(a, -self.acceleration_max, self.acceleration_max)
+        z, v = self._augmented(state)
+        dt = self.dt
+        a = np.clip(a, (-self.velocity_max - v) / dt, (self.velocity_max - v) / dt)
+        p1, v1 = double_integrator_step(z, v, a, dt)
+        rec = np.asarray(recoverability(p1, v1, self.stroke, self.a_brake)).ravel()
+        unrecoverable = (rec[:3] > 1e-9) | (rec[3:] > 1e-9)
+        if np.any(unrecoverable):
+            brake = brake_command(z, v, dt, self.a_brake)
+            a = np.where(unrecoverable, brake, a)
+            reason = "gantry brake"
+        a, scaled = self._contact_limited(a)
+        if scaled:
+            reason = reason or "gantry contact"
+        if not reason and not np.allclose(a, a_req, rtol=LIMIT_CHECK_TOL, atol=1e-12):
+            reason = "gantry limits"
+        return a, reason
+
+    def _augmented(self, state: PlatformState) -> tuple[np.ndarray, np.ndarray]:
+        """The lag-augmented gantry state ``(z, w)`` (:mod:`atlas_mpc.platform.gantry`)."""
+        return lag_augmented(state.p_G, state.v_G, state.a_G, self.gantry.lag_time_constant)
+
+    def _contact_limited(self, a: np.ndarray) -> tuple[np.ndarray, bool]:
+        """``a`` scaled so that the centre acceleration alone leaves every wheel at
+        ``N ≥ N_min`` (with zero torque), and whether it had to be."""
+        dN = self._G_acc @ a
+        slack = self._N0 - self.params.normal_force_min
+        s = 1.0
+        for i in range(3):
+            if dN[i] < 0:
+                s = min(s, slack[i] / -dN[i])
+        return (max(0.0, s) * a, True) if s < 1.0 else (a, False)
+
+    def check(
+        self, state: PlatformState, tau: np.ndarray, accel_G: np.ndarray | None = None
+    ) -> SafeCommand:
+        """The command to send for the request ``(tau, accel_G)`` at the measured state."""
+        q, omega_B = state.q, state.omega_B
         tau = np.asarray(tau, dtype=float).ravel()
         if tau.shape != (3,) or not np.all(np.isfinite(tau)):
-            return self._brake(q, omega_B, "non-finite command")
-        s = feasible_torque_scale(self.params, self.model.geometry, tau, margin=self.margin)
+            return self._brake(state, "non-finite command")
+        a, g_reason = self._check_gantry(state, np.zeros(3) if accel_G is None else accel_G)
+        s = self._torque_scale(tau, a, state.a_G)
         sw = self._wheel_speed_scale(q, omega_B, s * tau)
         if sw < 0:
-            return self._brake(q, omega_B, "wheel speed")
+            return self._brake(state, "wheel speed")
         s_total = s * sw
         if s_total >= 1.0 - LIMIT_CHECK_TOL:
-            return SafeCommand(tau=tau, limited=False)
+            return SafeCommand(tau=tau, accel_G=a, limited=bool(g_reason), reason=g_reason)
         reason = "wheel speed" if sw < 1.0 - LIMIT_CHECK_TOL else "torque/skid/contact"
-        return SafeCommand(tau=s_total * tau, limited=True, reason=reason)
+        if g_reason:
+            reason = f"{reason}; {g_reason}"
+        return SafeCommand(tau=s_total * tau, accel_G=a, limited=True, reason=reason)
 
-    def brake(self, q: np.ndarray, omega_B: np.ndarray) -> SafeCommand:
+    def _torque_scale(self, tau: np.ndarray, a_cmd: np.ndarray, a_now: np.ndarray) -> float:
+        """Largest scale of ``tau`` meeting the torque, skid and contact limits at both ends
+        of the period's gantry transition (the measured acceleration ``a_now`` and the
+        command ``a_cmd``; ``N`` is affine in the acceleration)."""
+        ends = [a_cmd] if self.gantry is None else [a_cmd, a_now]
+        return min(
+            feasible_torque_scale(
+                self.params, self.model.geometry, tau, margin=self.margin, accel_centre_G=a
+            )
+            for a in ends
+        )
+
+    def brake(self, state: PlatformState) -> SafeCommand:
         """The brake to rest (module docstring), within every limit."""
-        return self._brake(q, omega_B, "brake to rest")
+        return self._brake(state, "brake to rest")
 
-    def _brake(self, q: np.ndarray, omega_B: np.ndarray, reason: str) -> SafeCommand:
-        q = np.asarray(q, float)
-        omega_B = np.asarray(omega_B, float)
+    def _brake(self, state: PlatformState, reason: str) -> SafeCommand:
+        q = np.asarray(state.q, float)
+        omega_B = np.asarray(state.omega_B, float)
+        a = (
+            np.zeros(3)
+            if self.gantry is None
+            else self._contact_limited(
+                brake_command(*self._augmented(state), self.dt, self.a_brake)
+            )[0]
+        )
         R = quat_to_rotation(q)
         I_B = self.params.inertia_matrix
         M_B = I_B @ (-omega_B / BRAKE_TIME_CONSTANT) + np.cross(omega_B, I_B @ omega_B)
         tau = self.model.J.T @ (R @ M_B)  # eq 21: τ = Jᵀ M_G
         if not np.all(np.isfinite(tau)):
             tau = np.zeros(3)
-        s = feasible_torque_scale(self.params, self.model.geometry, tau, margin=self.margin)
-        return SafeCommand(tau=s * tau, limited=True, braked=True, reason=reason)
+        s = self._torque_scale(tau, a, state.a_G)
+        return SafeCommand(tau=s * tau, accel_G=a, limited=True, braked=True, reason=reason)

@@ -8,8 +8,11 @@ rate trajectory:
   pitch ``θ = asin(−f_lp,x/g)`` and roll ``φ = asin(f_lp,y/g)`` (so that gravity renders
   the sustained force: upright ``f_B = Rᵀ[0, 0, g]``), each rate-limited to the
   tilt-rate perception threshold;
-* translational channel — high-passed specific force for a gantry: unused here
-  (reported as such), since the gantry is not modelled.
+* translational channel (with the gantry) — ``a_B = k_t HP_t(f_ref)``,
+  ``HP_t(s) = s²/(s² + 2ζ_n ω_n s + ω_n²) · s/(s + ω_b)`` per axis (third order, so a
+  sustained specific-force step leaves the gantry at rest again), rotated to G with the
+  desired attitude, ``a_G = R(q_d) a_B``, and integrated twice (zero-order hold) to the
+  gantry's velocity and position; without the gantry it is reported as unused.
 
 The desired attitude is ``q_d = q_tilt(φ, θ) ⊗ q_rot`` with ``q_rot`` the integral of
 ``ω_hp``; body rates and accelerations follow by differencing ``q_d`` on the grid.
@@ -23,11 +26,13 @@ import control as ct
 import numpy as np
 
 from atlas_mpc.config import GRAVITY, Config, WashoutParams
+from atlas_mpc.platform.gantry import double_integrator_step
 from atlas_mpc.profiles import Profile
 from atlas_mpc.rotations import (
     quat_conjugate,
     quat_from_axis_angle,
     quat_multiply,
+    quat_to_rotation,
     quat_to_rotation_vector,
 )
 
@@ -41,6 +46,14 @@ def tilt_lowpass(p: WashoutParams) -> ct.TransferFunction:
     """``ω_t²/(s² + 2 ζ_t ω_t s + ω_t²)``, per horizontal specific-force axis."""
     w, z = p.tilt_frequency, p.tilt_damping
     return ct.tf([w * w], [1.0, 2 * z * w, w * w])
+
+
+def translational_highpass(p: WashoutParams) -> ct.TransferFunction:
+    """``k_t s³ / ((s² + 2ζ_n ω_n s + ω_n²)(s + ω_b))``, per translational axis."""
+    w, z, wb = p.translational_frequency, p.translational_damping, p.translational_break_frequency
+    return ct.tf(
+        [p.translational_gain, 0.0, 0.0, 0.0], np.polymul([1.0, 2 * z * w, w * w], [1.0, wb])
+    )
 
 
 def _filter(tf: ct.TransferFunction, u: np.ndarray, dt: float) -> np.ndarray:
@@ -65,7 +78,10 @@ class WashoutTrajectory:
     omega_B : (n, 3)  body rates [rad/s].
     alpha_B : (n, 3)  body angular accelerations [rad/s²].
     tilt : (n, 2)  roll and pitch of tilt coordination [rad].
-    translational_unused : (n, 3)  high-passed specific force a gantry would render [m/s²].
+    translational_unused : (n, 3)  high-passed specific force left unrendered [m/s²]
+        (without the gantry).
+    p_G, v_G, a_G : (n, 3)  gantry position [m], velocity [m/s] and acceleration
+        [m/s²], G (zeros without the gantry).
     """
 
     q: np.ndarray
@@ -73,6 +89,9 @@ class WashoutTrajectory:
     alpha_B: np.ndarray
     tilt: np.ndarray
     translational_unused: np.ndarray
+    p_G: np.ndarray
+    v_G: np.ndarray
+    a_G: np.ndarray
 
 
 def washout_trajectory(config: Config, profile: Profile) -> WashoutTrajectory:
@@ -127,6 +146,22 @@ def washout_trajectory(config: Config, profile: Profile) -> WashoutTrajectory:
             for i in range(3)
         ]
     )
+    p_G, v_G, a_G = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3))
+    if config.gantry.enabled:
+        hp = translational_highpass(p)
+        a_B = np.column_stack([_filter(hp, profile.f_ref[:, i], dt) for i in range(3)])
+        for k in range(n):
+            a_G[k] = quat_to_rotation(q[k]) @ a_B[k]
+            if k + 1 < n:
+                p_G[k + 1], v_G[k + 1] = double_integrator_step(p_G[k], v_G[k], a_G[k], dt)
+        trans = np.zeros((n, 3))
     return WashoutTrajectory(
-        q=q, omega_B=omega, alpha_B=alpha, tilt=tilt, translational_unused=trans
+        q=q,
+        omega_B=omega,
+        alpha_B=alpha,
+        tilt=tilt,
+        translational_unused=trans,
+        p_G=p_G,
+        v_G=v_G,
+        a_G=a_G,
     )

@@ -87,17 +87,26 @@ def static_normal_forces(p: PlatformParams, g: WheelGeometry) -> np.ndarray:
 
 
 def feasible_torque_scale(
-    p: PlatformParams, g: WheelGeometry, tau: Any, margin: float = 0.0
+    p: PlatformParams,
+    g: WheelGeometry,
+    tau: Any,
+    margin: float = 0.0,
+    accel_centre_G: Any = None,
 ) -> float:
     """Largest ``s ∈ [0, 1]`` such that ``s τ`` meets every torque limit (NumPy).
 
     Limits, each scaled by ``1 − margin``: motor ``|τ_i| ≤ τ_max``, skid
-    ``|τ_i| ≤ μ r_z N_i(τ)``; and contact ``N_i(τ) ≥ N_min``. All are affine in ``s``
-    (``N(sτ) = N0 + s G τ``), and ``s = 0`` (zero torque) is feasible by construction
-    of :class:`~atlas_mpc.config.PlatformParams`, so the bound is exact.
+    ``|τ_i| ≤ μ r_z N_i(τ, a_c)``; and contact ``N_i(τ, a_c) ≥ N_min``. All are affine
+    in ``s`` (``N(sτ) = N0 + G_a a_c + s G τ``). With the centre still, ``s = 0`` is
+    feasible by construction of :class:`~atlas_mpc.config.PlatformParams`; with a
+    centre acceleration that alone breaks the contact limit, 0 is returned.
     """
     tau = np.asarray(tau, dtype=float)
-    N0, G_tau, _ = normal_force_map(p, g)
+    N0, G_tau, G_acc = normal_force_map(p, g)
+    if accel_centre_G is not None:
+        N0 = N0 + G_acc @ np.asarray(accel_centre_G, dtype=float)
+        if np.any(N0 < p.normal_force_min):
+            return 0.0
     dN = G_tau @ tau
     k = 1.0 - margin
     mu_r = p.friction_coefficient * p.wheel_radius

@@ -81,6 +81,31 @@ def attitude_figure(results: Mapping[str, SimulationResult], title: str) -> Figu
     return fig
 
 
+def gantry_figure(results: Mapping[str, SimulationResult], config: Config, title: str) -> Figure:
+    """Gantry position, velocity and acceleration per axis against their limits (red)."""
+    g = config.gantry
+    fig = Figure(figsize=(11, 7), constrained_layout=True)
+    ax = fig.subplots(3, 3, sharex=True)
+    rows = (
+        ("gantry_p", "p", "m", g.stroke_G),
+        ("gantry_v", "v", "m/s", g.velocity_max_G),
+        ("gantry_a", "a", "m/s²", g.acceleration_max_G),
+    )
+    for r_i, (attr, sym, unit, lim) in enumerate(rows):
+        for i in range(3):
+            a = ax[r_i, i]
+            for name, r in results.items():
+                a.plot(r.t, getattr(r, attr)[:, i], label=name)
+            a.axhline(lim[i], color="r", lw=1)
+            a.axhline(-lim[i], color="r", lw=1)
+            a.set_ylabel(f"{sym}_{AXES[i]} [{unit}]")
+    for i in range(3):
+        ax[2, i].set_xlabel("t [s]")
+    ax[0, 0].legend(fontsize=8)
+    fig.suptitle(f"{title}: gantry (G axes; red: stroke, velocity and acceleration limits)")
+    return fig
+
+
 def solve_time_figure(results: Mapping[str, SimulationResult]) -> Figure:
     """Histogram of controller step times [ms] for the controllers that solve online."""
     fig = Figure(figsize=(8, 4), constrained_layout=True)

@@ -27,7 +27,8 @@ def build_report(
     runs: Mapping[str, Mapping[str, tuple[SimulationResult, RunMetrics]]], config: Config
 ) -> str:
     """HTML page: summary table, then per profile the perceived motion, torques against
-    limits, skid utilisation, attitude and a solve-time histogram."""
+    limits, skid utilisation, attitude, the gantry's position, velocity and acceleration
+    against their limits, and a solve-time histogram."""
     rows = []
     for prof, ctrls in runs.items():
         for name, (_, m) in ctrls.items():
@@ -36,7 +37,9 @@ def build_report(
                 f"<tr><td>{html.escape(prof)}</td><td>{name}</td><td><b>{s.E:.2f}</b></td>"
                 f"<td>{s.rmse_specific_force:.3f}</td><td>{s.rmse_angular_velocity:.4f}</td>"
                 f"<td>{m.peak_torque:.0f}</td><td>{m.peak_skid_utilisation:.2f}</td>"
-                f"<td>{m.violations}</td><td>{m.limited_commands}</td>"
+                f"<td>{m.peak_workspace_utilisation:.2f}</td>"
+                f"<td>{m.wheel_violations}</td><td>{m.gantry_violations}</td>"
+                f"<td>{m.limited_commands}</td>"
                 f"<td>{m.step_time_ms_p50:.1f} / {m.step_time_ms_p99:.1f}</td></tr>"
             )
     parts = [
@@ -45,11 +48,14 @@ def build_report(
         "td,th{border:1px solid #999;padding:4px 8px;text-align:right}img{max-width:100%}"
         "</style></head><body><h1>atlas_mpc: controller comparison</h1>",
         "<p>E: threshold-normalised perceived-motion error (docs/design.md §5), lower is better. "
-        "Violations: plant-side skid, torque, contact and wheel-speed events (wheel-steps). "
+        "Wheel violations: plant-side skid, torque, contact and wheel-speed events "
+        "(wheel-steps); gantry violations: stroke, velocity and acceleration (axis-steps). "
+        "Workspace: peak |p_i| / stroke_i. "
         "Limited: steps whose command was scaled into the limits.</p>",
         "<table><tr><th>profile</th><th>controller</th><th>E</th><th>RMSE f̂ [m/s²]</th>"
         "<th>RMSE ω̂ [rad/s]</th><th>peak τ [N·m]</th><th>peak skid util.</th>"
-        "<th>violations</th><th>limited</th><th>step p50 / p99 [ms]</th></tr>",
+        "<th>workspace</th><th>wheel viol.</th><th>gantry viol.</th><th>limited</th>"
+        "<th>step p50 / p99 [ms]</th></tr>",
         *rows,
         "</table>",
     ]
@@ -60,6 +66,7 @@ def build_report(
             figures.perceived_figure(res, config, prof),
             figures.torque_figure(res, config, prof),
             figures.attitude_figure(res, prof),
+            *([figures.gantry_figure(res, config, prof)] if config.gantry.enabled else []),
             figures.solve_time_figure(res),
         ):
             parts.append(f"<img src='{_png(fig)}'>")

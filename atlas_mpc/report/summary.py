@@ -30,9 +30,20 @@ def format_run_summary(run: Any) -> str:
         )
     lines += [
         f"limits      peak skid utilisation {m.peak_skid_utilisation:.3f}, peak torque "
-        f"{m.peak_torque:.1f} N·m, plant violations {m.violations} (skid {m.skid_events}, "
+        f"{m.peak_torque:.1f} N·m, wheel violations {m.wheel_violations} (skid {m.skid_events}, "
         f"torque {m.torque_saturations}, contact {m.contact_violations}, wheel speed "
         f"{m.wheel_speed_violations})",
+        *(
+            [
+                f"gantry      peak workspace utilisation {m.peak_workspace_utilisation:.3f}, "
+                f"velocity {m.peak_gantry_velocity_utilisation:.3f}; violations "
+                f"{m.gantry_violations} (stroke {m.stroke_violations}, velocity "
+                f"{m.gantry_velocity_violations}, acceleration "
+                f"{m.gantry_acceleration_saturations})"
+            ]
+            if run.config.gantry.enabled
+            else ["gantry      off (sphere only)"]
+        ),
         f"solver      step time p50 {m.step_time_ms_p50:.1f} ms, p99 {m.step_time_ms_p99:.1f} "
         f"ms, max {m.step_time_ms_max:.1f} ms; fallbacks {m.fallbacks}, "
         f"failures {m.solver_failures}, limited commands {m.limited_commands}",
