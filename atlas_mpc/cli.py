@@ -240,7 +240,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--solver", help="solver preset: rti (default) or ipopt")
     p.add_argument(
         "--preview",
-        choices=["oracle", "hold"],
+        choices=["oracle", "hold", "decay"],
         help="reference preview over the horizon (default from the configuration)",
     )
     p.add_argument(

@@ -342,6 +342,9 @@ class Preview(enum.StrEnum):
 
     ORACLE = "oracle"  # the profile's future (offline generation)
     HOLD = "hold"  # the current reference held constant (what a real-time system knows)
+    # the current reference decaying toward the profile's initial state with time
+    # constant ``mpc.preview_decay_time`` (also real-time; suits oscillatory manoeuvres)
+    DECAY = "decay"
 
 
 @dataclass(frozen=True)
@@ -389,6 +392,7 @@ class MpcParams:
     dt: float = 0.05  # shooting interval = control period [s]
     horizon_steps: int = 50  # N (2.5 s)
     preview: Preview = Preview.ORACLE
+    preview_decay_time: float = 0.3  # [s] time constant of the ``decay`` preview
     kinematics: str = "exact"
     weight_specific_force: float = 37.56
     weight_angular_velocity: float = 808.2
@@ -440,8 +444,13 @@ class MpcParams:
             object.__setattr__(self, "preview", Preview(self.preview))
         except ValueError:
             raise ConfigError(
-                "must be 'oracle' or 'hold'", field=p + "preview", value=self.preview
+                "must be 'oracle', 'hold' or 'decay'", field=p + "preview", value=self.preview
             ) from None
+        object.__setattr__(
+            self,
+            "preview_decay_time",
+            _finite_positive(p + "preview_decay_time", self.preview_decay_time),
+        )
         if self.kinematics not in ("exact", "superposition"):
             raise ConfigError(
                 "must be 'exact' or 'superposition'", field=p + "kinematics", value=self.kinematics
@@ -635,13 +644,21 @@ class WashoutParams:
     # translational channel (gantry): a = k_t HP_t(f), HP_t(s) = s²/(s² + 2ζ_n ω_n s +
     # ω_n²) · s/(s + ω_b), per axis; chosen so that the bundled profiles stay inside the
     # default stroke (README, "Baselines")
-    translational_gain: float = 0.5  # k_t [-]
+    translational_gain: tuple[float, float, float] = (0.4, 0.4, 0.1)  # k_t per axis of G
     translational_frequency: float = 2.5  # ω_n [rad/s]
     translational_damping: float = 1.0  # ζ_n [-]
     translational_break_frequency: float = 0.5  # ω_b [rad/s]
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
+            if f.name == "translational_gain":
+                g = _vector3("washout.translational_gain", self.translational_gain)
+                if min(g) < 0:
+                    raise ConfigError(
+                        "must be non-negative", field="washout.translational_gain", value=g
+                    )
+                object.__setattr__(self, f.name, g)
+                continue
             object.__setattr__(
                 self, f.name, _finite_positive(f"washout.{f.name}", getattr(self, f.name))
             )

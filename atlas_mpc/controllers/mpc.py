@@ -40,7 +40,9 @@ RESTART_AFTER_FAILURES = 3
 
 @dataclass(frozen=True, eq=False)
 class ReferencePreview:
-    """Perceived reference signals over the horizon, for ``oracle`` or ``hold`` preview.
+    """Perceived reference signals over the horizon: ``oracle`` (the profile's future),
+    ``hold`` (the current raw reference held) or ``decay`` (the current raw reference
+    decaying toward the profile's initial one with time constant ``decay_time``).
 
     ``u_ref`` (n, 6) is the raw reference ``[f_ref, ω_ref]`` on the control grid.
     """
@@ -48,6 +50,7 @@ class ReferencePreview:
     problem: MpcProblem
     u_ref: np.ndarray
     preview: Preview
+    decay_time: float = 0.3  # [s], for Preview.DECAY
 
     def __post_init__(self) -> None:
         vest = self.problem.stage.vestibular
@@ -62,13 +65,19 @@ class ReferencePreview:
             idx = np.minimum(np.arange(k, k + N + 1), n - 1)
             return self._y_ref[idx], self.u_ref[idx, 3:6]
         vest = self.problem.stage.vestibular
-        u = self.u_ref[min(k, n - 1)]
+        u_now = self.u_ref[min(k, n - 1)]
+        if self.preview is Preview.DECAY:
+            rest = self.u_ref[0]
+            fade = np.exp(-vest.dt * np.arange(N + 1) / self.decay_time)[:, None]
+            u_seq = rest + (u_now - rest) * fade
+        else:
+            u_seq = np.tile(u_now, (N + 1, 1))
         x = self._x_ref[min(k, n - 1)]
         y = np.empty((N + 1, 6))
         for j in range(N + 1):
-            y[j] = vest.C @ x + vest.D @ u
-            x = vest.A @ x + vest.B @ u
-        return y, np.tile(u[3:6], (N + 1, 1))
+            y[j] = vest.C @ x + vest.D @ u_seq[j]
+            x = vest.A @ x + vest.B @ u_seq[j]
+        return y, u_seq[:, 3:6].copy()
 
 
 class MpcController:
@@ -97,7 +106,9 @@ class MpcController:
         self.problem = problem or build_problem(config)
         self.solver = solver or make_solver(self.problem, config.solver)
         u_ref = np.hstack([profile.f_ref, profile.omega_ref])
-        self.preview = ReferencePreview(self.problem, u_ref, config.mpc.preview)
+        self.preview = ReferencePreview(
+            self.problem, u_ref, config.mpc.preview, config.mpc.preview_decay_time
+        )
         self.safety = SafetyCheck(config)
         self.reset(PlatformState())
 

@@ -8,11 +8,12 @@ rate trajectory:
   pitch ``θ = asin(−f_lp,x/g)`` and roll ``φ = asin(f_lp,y/g)`` (so that gravity renders
   the sustained force: upright ``f_B = Rᵀ[0, 0, g]``), each rate-limited to the
   tilt-rate perception threshold;
-* translational channel (with the gantry) — ``a_B = k_t HP_t(f_ref)``,
-  ``HP_t(s) = s²/(s² + 2ζ_n ω_n s + ω_n²) · s/(s + ω_b)`` per axis (third order, so a
-  sustained specific-force step leaves the gantry at rest again), rotated to G with the
-  desired attitude, ``a_G = R(q_d) a_B``, and integrated twice (zero-order hold) to the
-  gantry's velocity and position; without the gantry it is reported as unused.
+* translational channel (with the gantry) — the vehicle's acceleration seen from the
+  desired attitude, ``R(q_d) f_ref + g_G``, high-passed per axis of G,
+  ``a_G = k_t HP_t(·)``, ``HP_t(s) = s²/(s² + 2ζ_n ω_n s + ω_n²) · s/(s + ω_b)`` (third
+  order, so a sustained step leaves the gantry at rest again; Reid & Nahon), and
+  integrated twice (zero-order hold) to the gantry's velocity and position; without the
+  gantry it is reported as unused.
 
 The desired attitude is ``q_d = q_tilt(φ, θ) ⊗ q_rot`` with ``q_rot`` the integral of
 ``ω_hp``; body rates and accelerations follow by differencing ``q_d`` on the grid.
@@ -48,11 +49,12 @@ def tilt_lowpass(p: WashoutParams) -> ct.TransferFunction:
     return ct.tf([w * w], [1.0, 2 * z * w, w * w])
 
 
-def translational_highpass(p: WashoutParams) -> ct.TransferFunction:
-    """``k_t s³ / ((s² + 2ζ_n ω_n s + ω_n²)(s + ω_b))``, per translational axis."""
+def translational_highpass(p: WashoutParams, axis: int) -> ct.TransferFunction:
+    """``k_t s³ / ((s² + 2ζ_n ω_n s + ω_n²)(s + ω_b))`` for axis ``axis`` (0, 1, 2) of G."""
     w, z, wb = p.translational_frequency, p.translational_damping, p.translational_break_frequency
     return ct.tf(
-        [p.translational_gain, 0.0, 0.0, 0.0], np.polymul([1.0, 2 * z * w, w * w], [1.0, wb])
+        [p.translational_gain[axis], 0.0, 0.0, 0.0],
+        np.polymul([1.0, 2 * z * w, w * w], [1.0, wb]),
     )
 
 
@@ -148,10 +150,14 @@ def washout_trajectory(config: Config, profile: Profile) -> WashoutTrajectory:
     )
     p_G, v_G, a_G = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3))
     if config.gantry.enabled:
-        hp = translational_highpass(p)
-        a_B = np.column_stack([_filter(hp, profile.f_ref[:, i], dt) for i in range(3)])
+        # the vehicle's translational acceleration seen from the platform's attitude,
+        # a = R(q_d) f_ref + g_G (Reid & Nahon), high-passed per axis of G
+        a_raw = np.array([quat_to_rotation(q[k]) @ profile.f_ref[k] for k in range(n)])
+        a_raw[:, 2] -= GRAVITY
+        a_G = np.column_stack(
+            [_filter(translational_highpass(p, i), a_raw[:, i], dt) for i in range(3)]
+        )
         for k in range(n):
-            a_G[k] = quat_to_rotation(q[k]) @ a_B[k]
             if k + 1 < n:
                 p_G[k + 1], v_G[k + 1] = double_integrator_step(p_G[k], v_G[k], a_G[k], dt)
         trans = np.zeros((n, 3))

@@ -1,0 +1,281 @@
+"""The 6-DOF Atlas: the gantry's model, its coupling with the contact, and the MPC and
+plant that use it, checked against hand-solved cases and independent integration."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+from helpers import fast_config
+from scipy.integrate import solve_ivp
+
+from atlas_mpc.config import GRAVITY, Config, ConfigError, GantryParams, config_from_dict
+from atlas_mpc.controllers.base import PlatformState
+from atlas_mpc.controllers.mpc import MpcController
+from atlas_mpc.controllers.safety import SafetyCheck
+from atlas_mpc.metrics import run_metrics
+from atlas_mpc.platform import AtlasPlatform
+from atlas_mpc.platform.contact import worst_case_params
+from atlas_mpc.platform.gantry import (
+    braking_acceleration,
+    contact_limited_acceleration,
+    double_integrator_step,
+    lag_augmented,
+    recoverability,
+)
+from atlas_mpc.profiles import Profile
+from atlas_mpc.simulation import Plant, simulate
+
+#: Agreement of closed forms with scipy's adaptive integration.
+INTEGRATION_TOL = 1e-8
+#: E of the sphere-only MPC before the gantry existed (fast_config(10), rti, the 4 s
+#: synthetic 8 m/s² braking from 60 km/h), measured at the commit before the change.
+E_BEFORE_GANTRY = 18.226587117214144
+
+
+def _braking_profile(duration: float = 4.0) -> Profile:
+    from atlas_mpc.profilegen.synthetic import car_braking
+
+    d = car_braking(decel=8.0, speed_kmh=60.0)
+    keep = d["t"] <= duration + 1e-9
+    return Profile(
+        t=d["t"][keep], f_ref=d["f"][keep], omega_ref=d["w"][keep], path="braking.csv"
+    ).resample(0.05)
+
+
+def test_vertical_centre_acceleration_scales_every_normal_force():
+    """A vertical centre acceleration a_z scales every normal force by (g + a_z)/g at zero
+    torque (the force balance solved by hand: the wheels carry m (g + a_z))."""
+    model = AtlasPlatform()
+    N0 = model.static_normal_forces()
+    for a_z in (-4.0, 2.5, 4.0):
+        N = model.normal_forces(np.zeros(3), np.array([0.0, 0.0, a_z]))
+        np.testing.assert_allclose(N, N0 * (GRAVITY + a_z) / GRAVITY, rtol=1e-12)
+
+
+def test_contact_limited_acceleration_puts_the_worst_wheel_at_the_limit():
+    """At the reported contact-limited acceleration along +x the worst wheel carries
+    exactly N_min (3.79 m/s², docs/design.md §8), and lifts off at 4.11 m/s²."""
+    model = AtlasPlatform()
+    p = model.params
+    lim = contact_limited_acceleration(p, model.geometry)
+    off = contact_limited_acceleration(p, model.geometry, 0.0)
+    N = model.normal_forces(np.zeros(3), np.array([lim[0, 0], 0.0, 0.0]))
+    assert np.min(N) == pytest.approx(p.normal_force_min, rel=1e-12)
+    N = model.normal_forces(np.zeros(3), np.array([off[0, 0], 0.0, 0.0]))
+    assert np.min(N) == pytest.approx(0.0, abs=1e-9)
+    assert lim[0, 0] == pytest.approx(3.79, abs=0.01) and off[0, 0] == pytest.approx(4.11, abs=0.01)
+
+
+def test_braking_in_every_direction_at_once_keeps_every_wheel_loaded():
+    """The recoverability deceleration, applied on all three axes at once in any
+    combination of signs, leaves every wheel at N ≥ N_min with zero torque."""
+    cfg = Config()
+    p = worst_case_params(cfg.platform, 0.2, 0.2)
+    model = AtlasPlatform(p)
+    a_b = braking_acceleration(cfg.gantry, p, model.geometry)
+    assert np.all(a_b <= cfg.gantry.braking_fraction * cfg.gantry.acceleration_max_G + 1e-12)
+    for sx in (-1, 1):
+        for sy in (-1, 1):
+            for sz in (-1, 1):
+                N = model.normal_forces(np.zeros(3), a_b * [sx, sy, sz])
+                assert np.min(N) >= p.normal_force_min - 1e-9
+
+
+def test_double_integrator_and_lag_augmented_states_match_the_servo_plant():
+    """Against scipy's integration of the lagged servo (ȧ = (a_cmd − a)/T): the lag-
+    augmented states z = p + T v, w = v + T a follow the exact double integrator driven by
+    the command, over periods with different commands."""
+    T, dt = 0.02, 0.05
+    x = np.array([0.1, -0.3, 1.2])  # p, v, a
+    z, w = lag_augmented(x[0], x[1], x[2], T)
+    for a_cmd in (3.0, -4.0, 0.5, 0.0):
+        sol = solve_ivp(
+            lambda _t, s, a=a_cmd: [s[1], s[2], (a - s[2]) / T],
+            (0, dt),
+            x,
+            rtol=1e-12,
+            atol=1e-12,
+        )
+        x = sol.y[:, -1]
+        z, w = double_integrator_step(z, w, a_cmd, dt)
+        z_true, w_true = lag_augmented(x[0], x[1], x[2], T)
+        assert z == pytest.approx(z_true, abs=INTEGRATION_TOL)
+        assert w == pytest.approx(w_true, abs=INTEGRATION_TOL)
+
+
+def test_recoverability_is_the_stopping_distance():
+    """A state is recoverable exactly when braking at a_b stops it inside the stroke:
+    v²/(2 a_b) against the distance left, in either direction."""
+    S, ab = np.array([1.0, 1.0, 0.5]), np.array([2.0, 2.0, 1.5])
+    p = np.array([0.5, -0.5, 0.2])
+    v_ok = np.sqrt(2 * ab * (S - np.abs(p))) * np.sign(p) * 0.999
+    v_bad = v_ok / 0.999 * 1.001
+    assert np.all(np.asarray(recoverability(p, v_ok, S, ab)) <= 0)
+    r = np.asarray(recoverability(p, v_bad, S, ab))
+    assert np.all((r[:3] > 0) | (r[3:] > 0))
+
+
+def test_gantry_disabled_gives_the_sphere_only_controller_unchanged():
+    """`[gantry] enabled = false` is the 3-DOF controller as it was before the gantry:
+    the same E on the braking profile to 1e-6."""
+    cfg = dataclasses.replace(fast_config(10), gantry=GantryParams(enabled=False))
+    prof = _braking_profile()
+    m = run_metrics(simulate(cfg, prof, MpcController(cfg, prof)), cfg)
+    assert m.score.E == pytest.approx(E_BEFORE_GANTRY, abs=1e-6)
+    assert m.peak_workspace_utilisation == 0.0
+
+
+def test_gantry_lowers_E_on_braking_and_stays_in_its_limits():
+    """With the gantry, the MPC renders the braking onset by translation: lower E than
+    the sphere alone (by more than 10 % with a 1.5 s horizon), and no limit (wheels or
+    gantry) violated."""
+    prof = _braking_profile()
+    cfg6 = fast_config(30)
+    cfg3 = dataclasses.replace(cfg6, gantry=GantryParams(enabled=False))
+    r6 = simulate(cfg6, prof, MpcController(cfg6, prof))
+    m6 = run_metrics(r6, cfg6)
+    m3 = run_metrics(simulate(cfg3, prof, MpcController(cfg3, prof)), cfg3)
+    assert m6.score.E < 0.9 * m3.score.E
+    assert m6.violations == 0 and m6.peak_workspace_utilisation > 0.1
+    assert m6.peak_workspace_utilisation <= 1.0
+
+
+def test_state_at_the_stroke_edge_moving_outward_is_brought_to_rest_inside():
+    """From a state near the edge of the stroke moving outward (still recoverable), the
+    planned trajectory stays inside the stroke at every stage and the closed loop
+    stops and returns toward the centre without leaving the stroke."""
+    cfg = fast_config(20)
+    n = 81
+    t = 0.05 * np.arange(n)
+    prof = Profile(t=t, f_ref=np.tile([0, 0, GRAVITY], (n, 1)), omega_ref=np.zeros((n, 3)))
+    start = PlatformState(p_G=np.array([0.7, 0.0, 0.0]), v_G=np.array([1.0, 0.0, 0.0]))
+    ctrl = MpcController(cfg, prof)
+    ctrl.reset(start)
+    ctrl.step(0, start)
+    xs, _ = ctrl.problem.unpack(ctrl.last_solution.w)
+    p_plan = xs[:, ctrl.problem.layouts.x["p"]]
+    assert np.all(np.abs(p_plan[:, 0]) <= cfg.gantry.stroke[0])
+    result = simulate(cfg, prof, MpcController(cfg, prof), initial_state=start)
+    m = run_metrics(result, cfg)
+    assert m.stroke_violations == 0 and m.gantry_velocity_violations == 0
+    assert np.max(result.gantry_p[:, 0]) < cfg.gantry.stroke[0]
+    assert np.min(result.gantry_v[:, 0]) < 0 and result.gantry_p[-1, 0] < 0.7  # back inward
+
+
+def test_sustained_acceleration_never_leaves_the_stroke():
+    """A sustained 4 m/s² surge demand for 6 s (far more than the stroke can render) is
+    followed by translation only as far as the stroke allows: no gantry violation."""
+    cfg = fast_config(20)
+    t = 0.05 * np.arange(141)
+    f = np.tile([0.0, 0.0, GRAVITY], (t.size, 1))
+    f[t > 0.5, 0] = 4.0
+    prof = Profile(t=t, f_ref=f, omega_ref=np.zeros((t.size, 3)))
+    result = simulate(cfg, prof, MpcController(cfg, prof))
+    m = run_metrics(result, cfg)
+    assert m.violations == 0
+    assert 0.3 < m.peak_workspace_utilisation <= 1.0
+
+
+def test_safety_brakes_an_unrecoverable_gantry_command():
+    """A command that would carry the gantry past what braking can stop is replaced by
+    the brake on that axis; the other axes keep their commands."""
+    cfg = Config()
+    safety = SafetyCheck(cfg)
+    state = PlatformState(p_G=np.array([0.6, 0.0, 0.0]), v_G=np.array([1.3, 0.0, 0.0]))
+    safe = safety.check(state, np.zeros(3), np.array([3.0, 1.0, 0.0]))
+    assert safe.accel_G[0] < 0 and "gantry brake" in safe.reason
+    assert safe.accel_G[1] == pytest.approx(1.0)
+
+
+def test_persistent_solver_failure_brings_the_gantry_to_rest_inside(monkeypatch):
+    """When every solve fails while the gantry moves, the fallback brakes it to rest
+    inside its stroke, with no limit violated."""
+    cfg = fast_config(10)
+    t = 0.05 * np.arange(81)
+    prof = Profile(t=t, f_ref=np.tile([0, 0, GRAVITY], (t.size, 1)), omega_ref=np.zeros((81, 3)))
+    start = PlatformState(p_G=np.array([0.3, -0.2, 0.1]), v_G=np.array([0.8, -0.6, 0.3]))
+    ctrl = MpcController(cfg, prof)
+    real = ctrl.solver.solve
+    calls = {"n": 0}
+
+    def failing(*a, **k):
+        calls["n"] += 1
+        r = real(*a, **k)
+        return r if calls["n"] < 2 else dataclasses.replace(r, success=False, status="Injected")
+
+    monkeypatch.setattr(ctrl.solver, "solve", failing)
+    result = simulate(cfg, prof, ctrl, initial_state=start)
+    m = run_metrics(result, cfg)
+    assert m.violations == 0 and m.fallbacks >= 70
+    assert np.max(np.abs(result.gantry_v[-1])) < 1e-3
+    assert np.all(np.abs(result.gantry_p) <= np.array(cfg.gantry.stroke))
+
+
+def test_commands_replay_to_the_trajectory_with_the_gantry(tmp_path):
+    """Replaying commands.csv (torques and gantry accelerations) through the plant of
+    run.json reproduces the recorded gantry position, velocity and acceleration and the
+    normal forces; the run files carry the gantry's columns and parameters."""
+    from atlas_mpc.jobs import cue, replay
+    from atlas_mpc.profilegen.writer import write_profile_csv
+
+    prof = _braking_profile(3.0)
+    path = write_profile_csv(
+        tmp_path / "b.csv", prof.t, prof.f_ref, prof.omega_ref, {"source": "synthetic"}
+    )
+    cue(path, config=fast_config(10), out_dir=tmp_path / "run")
+    run = json.loads((tmp_path / "run" / "run.json").read_text())
+    assert run["gantry"]["stroke"] == [1.0, 1.0, 0.5] and run["gantry"]["enabled"] is True
+    header = (tmp_path / "run" / "commands.csv").read_text().splitlines()[0].split(",")
+    assert header[-3:] == ["gantry_ax", "gantry_ay", "gantry_az"]
+    result, traj = replay(tmp_path / "run")
+    for i, a in enumerate("xyz"):
+        np.testing.assert_allclose(result.gantry_p[:, i], traj[f"gantry_{a}"], atol=1e-9)
+        np.testing.assert_allclose(result.gantry_v[:, i], traj[f"gantry_v{a}"], atol=1e-9)
+        np.testing.assert_allclose(result.gantry_a[:, i], traj[f"gantry_a{a}"], atol=1e-9)
+        np.testing.assert_allclose(result.normal[:, i], traj[f"normal_force_{i + 1}"], atol=1e-6)
+    assert np.max(np.abs(traj["gantry_x"])) > 0.05  # the gantry really moved
+
+
+def test_plant_lag_and_saturation():
+    """The plant's gantry follows a step command through its first-order lag (63 % after
+    one time constant) and saturates at acceleration_max."""
+    cfg = Config()
+    plant = Plant(cfg)
+    x = PlatformState().to_vector()
+    T = cfg.gantry.lag_time_constant
+    x1 = plant.step(x, np.zeros(3), T, np.array([2.0, 0.0, 10.0]))
+    a = PlatformState.from_vector(x1).a_G
+    assert a[0] == pytest.approx(2.0 * (1 - np.exp(-1)), rel=1e-6)
+    assert a[2] == pytest.approx(cfg.gantry.acceleration_max[2] * (1 - np.exp(-1)), rel=1e-6)
+
+
+@pytest.mark.parametrize(
+    "table,field",
+    [
+        ({"stroke": [1, 1]}, "gantry.stroke"),
+        ({"stroke": [1, -1, 1]}, "gantry.stroke"),
+        ({"acceleration_max": [5, 5, 10]}, "gantry.acceleration_max"),
+        ({"lag_time_constant": -0.1}, "gantry.lag_time_constant"),
+        ({"braking_fraction": 1.5}, "gantry.braking_fraction"),
+        ({"enabled": "yes"}, "gantry.enabled"),
+        ({"speed": 1}, "gantry.speed"),
+    ],
+)
+def test_gantry_table_is_validated(table, field):
+    """Bad [gantry] values and unknown keys are refused, naming the field."""
+    with pytest.raises(ConfigError, match=field.replace(".", r"\.")):
+        config_from_dict({"gantry": table})
+
+
+def test_inspect_shows_the_gantry_and_its_contact_limit():
+    """`inspect` reports the gantry limits and the contact-limited horizontal
+    acceleration in the worst direction."""
+    from atlas_mpc.inspect import format_summary, platform_summary
+
+    s = platform_summary(Config())
+    assert list(s["gantry"]["stroke"]) == [1.0, 1.0, 0.5]
+    assert s["contact_limited_horizontal_acceleration"] == pytest.approx(3.79, abs=0.01)
+    assert "contact-limited horizontal acceleration" in format_summary(s)
