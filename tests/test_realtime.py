@@ -152,15 +152,18 @@ def test_no_compiler_falls_back_with_warning(monkeypatch):
         assert codegen.compiled(fn) is fn
 
 
-def test_dompc_implementation_matches_ipopt():
-    """do-mpc on the same problem (built from its per-stage view) gives IPOPT's closed loop:
-    the same E to 1e-3 and torques within 0.5 N·m (do-mpc puts the wheel-speed and the
-    gantry's recoverability rows and state bounds on stages 0…N−1 instead of 1…N, so it
-    lacks the terminal ones)."""
+@pytest.mark.parametrize("gantry", [False, True], ids=["3dof", "6dof"])
+def test_dompc_implementation_matches_ipopt(gantry):
+    """do-mpc on the same problem (built from its per-stage view) gives IPOPT's closed loop.
+    Sphere only: the same E to 1e-4 and torques within 0.5 N·m (do-mpc puts the
+    wheel-speed rows on stages 0…N−1 instead of 1…N). With the gantry, do-mpc also lacks
+    the terminal recoverability rows and state bounds: E within 1 %, no violation."""
     pytest.importorskip("do_mpc", reason="do-mpc not installed (pip install -e '.[dompc]')")
     from atlas_mpc.dompc import DoMpcSolver
 
-    cfg = dataclasses.replace(fast_config(8), solver=SolverParams(name="ipopt"))
+    cfg = dataclasses.replace(
+        fast_config(8), solver=SolverParams(name="ipopt"), gantry=GantryParams(enabled=gantry)
+    )
     prof = roll_step_profile(duration=1.5)
     pr = build_problem(cfg)
     ctrl = MpcController(cfg, prof, problem=pr, solver=DoMpcSolver(pr, cfg.solver, cfg.mpc.dt))
@@ -168,8 +171,11 @@ def test_dompc_implementation_matches_ipopt():
     ref = simulate(cfg, prof, MpcController(cfg, prof))
     m, m_ref = run_metrics(res, cfg), run_metrics(ref, cfg)
     assert m.solver_failures == 0 and m.violations == 0
-    assert m.score.E == pytest.approx(m_ref.score.E, rel=1e-3)
-    np.testing.assert_allclose(res.tau_cmd, ref.tau_cmd, atol=0.5)
+    if gantry:
+        assert m.score.E == pytest.approx(m_ref.score.E, rel=1e-2)
+    else:
+        assert m.score.E == pytest.approx(m_ref.score.E, rel=1e-4)
+        np.testing.assert_allclose(res.tau_cmd, ref.tau_cmd, atol=0.5)
 
 
 def test_bench_reports_every_preset(monkeypatch):
