@@ -202,6 +202,41 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     return 1
 
 
+def _float_list(text: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"not a comma-separated list of numbers: {text!r}"
+        ) from None
+
+
+def _cmd_omct(args: argparse.Namespace) -> int:
+    from atlas_mpc.config import load_config
+    from atlas_mpc.jobs import omct
+    from atlas_mpc.omct import DEFAULT_FREQUENCIES, ROWS, OmctSettings
+
+    settings = OmctSettings(
+        controllers=tuple(args.controller or ("mpc", "lqr", "washout")),
+        rows=tuple(r.strip() for r in args.rows.split(",") if r.strip())
+        if args.rows
+        else tuple(ROWS),
+        frequencies=args.frequencies or DEFAULT_FREQUENCIES,
+        preview=args.preview,
+        workers=args.workers,
+        keep_runs=args.keep_runs,
+    )
+    out = omct(
+        load_config(args.config),
+        settings,
+        args.out,
+        force=args.force,
+        progress=ProgressBar("omct"),
+    )
+    print(f"wrote {out}/omct.csv, omct.json, omct_*.png and report.html")
+    return 0
+
+
 def _cmd_defaults(args: argparse.Namespace) -> int:
     from atlas_mpc.config import DEFAULTS_TOML
 
@@ -221,6 +256,40 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", metavar="FILE", help="TOML configuration file")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_cmd_inspect)
+
+    p = sub.add_parser(
+        "omct", help="objective motion cueing test: frequency response of controller and platform"
+    )
+    p.add_argument(
+        "--controller",
+        action="append",
+        choices=["mpc", "lqr", "washout"],
+        help="controller to test (repeat for several; default: all three)",
+    )
+    p.add_argument(
+        "--rows",
+        help="comma-separated rows: roll, pitch, yaw, surge, sway, heave, pitch-surge, "
+        "roll-sway, surge-pitch, sway-roll (default: all ten)",
+    )
+    p.add_argument(
+        "--frequencies",
+        type=_float_list,
+        help="comma-separated frequencies [rad/s] (default: the twelve of docs/design.md §9)",
+    )
+    p.add_argument("--config", metavar="FILE", help="TOML configuration file")
+    p.add_argument(
+        "--preview",
+        choices=["hold", "oracle", "decay"],
+        default="hold",
+        help="MPC preview (default hold: as in real time)",
+    )
+    p.add_argument("--workers", type=_positive_int, default=2, help="parallel processes")
+    p.add_argument("--keep-runs", action="store_true", help="keep every point's run directory")
+    p.add_argument("--out", metavar="DIR", required=True, help="output directory")
+    p.add_argument(
+        "--force", action="store_true", help="replace an earlier OMCT result found in --out"
+    )
+    p.set_defaults(func=_cmd_omct)
 
     p = sub.add_parser(
         "defaults", help="print the default configuration (every key) as TOML, to start from"

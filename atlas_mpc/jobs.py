@@ -292,3 +292,147 @@ def _stop_pool(ex) -> None:
             proc.terminate()
     for proc in procs:
         proc.join(timeout=5)
+
+
+def omct_point(
+    config: Config,
+    controller: str,
+    row: str,
+    omega: float,
+    run_dir: str | Path | None = None,
+):
+    """One objective-motion-cueing-test point (:mod:`atlas_mpc.omct`): the closed loop of
+    ``controller`` on the row's sinusoid at ``omega`` [rad/s], measured; with ``run_dir``
+    its run directory is written too."""
+    from atlas_mpc.omct import measure_point, omct_profile
+
+    prof = omct_profile(row, omega, config.mpc.dt)
+    if controller == "washout":
+        result = washout_run(config, prof)
+    else:
+        result = simulate(config, prof, make_controller(controller, config, prof))
+    metrics = run_metrics(result, config)
+    if run_dir is not None:
+        write_run(run_dir, result, config, prof, metrics, {"omct": {"row": row, "omega": omega}})
+    return measure_point(result, metrics, prof, controller, row, omega)
+
+
+def _omct_task(args: tuple):
+    return omct_point(*args)
+
+
+def is_omct_dir(d: Path) -> bool:
+    """``d`` holds an earlier ``omct`` output and nothing else."""
+    from atlas_mpc.omct import ROW_GROUPS
+
+    try:
+        names = {p.name for p in d.iterdir()}
+    except OSError:
+        return False
+    allowed = {"omct.csv", "omct.json", "report.html", "runs"}
+    allowed |= {f"omct_{g}.png" for g in ROW_GROUPS}
+    return "omct.json" in names and names <= allowed
+
+
+def omct(
+    config: Config,
+    settings,
+    out_dir: str | Path,
+    *,
+    force: bool = False,
+    progress: Callable[[int, int], None] | None = None,
+) -> Path:
+    """The objective motion cueing test: every point of ``settings``
+    (:class:`atlas_mpc.omct.OmctSettings`) in parallel processes. Writes ``omct.csv``,
+    ``omct.json``, one Bode figure per row group (``omct_<group>.png``) and
+    ``report.html`` into ``out_dir`` (assembled aside and published when complete), and
+    with ``settings.keep_runs`` each point's run at ``runs/<controller>/<row>/<omega>/``.
+    Every controller runs as in real time (``settings.preview``, default ``hold``)."""
+    import concurrent.futures as cf
+    import multiprocessing as mp
+
+    from atlas_mpc import __version__
+    from atlas_mpc.omct import (
+        AMPLITUDES,
+        MEASURE_MIN_S,
+        MEASURE_PERIODS,
+        ROW_GROUPS,
+        ROWS,
+        SETTLE_MIN_S,
+        SETTLE_PERIODS,
+        gain_unit,
+        omct_profile,
+        write_table,
+    )
+    from atlas_mpc.outputs import dumps_json, staged_dir
+    from atlas_mpc.report.omct import bode_figure, omct_report
+
+    cfg = dataclasses.replace(config, mpc=dataclasses.replace(config.mpc, preview=settings.preview))
+    for w in settings.frequencies:  # a too-fast frequency is refused before any work
+        omct_profile(settings.rows[0], w, cfg.mpc.dt)
+    with staged_dir(out_dir, force=force, is_previous=is_omct_dir, kind="OMCT result") as tmp:
+        tasks = []
+        for c in settings.controllers:
+            for r in settings.rows:
+                for w in settings.frequencies:
+                    run_dir = tmp / "runs" / c / r / f"{w:.4g}" if settings.keep_runs else None
+                    if run_dir is not None:
+                        run_dir.parent.mkdir(parents=True, exist_ok=True)
+                    tasks.append((cfg, c, r, float(w), run_dir))
+        # the slowest points (lowest frequencies, the MPC) first, for a steady pool
+        order = sorted(range(len(tasks)), key=lambda i: (tasks[i][1] != "mpc", tasks[i][3]))
+        points: dict[int, object] = {}
+        if settings.workers > 1 and len(tasks) > 1:
+            ex = cf.ProcessPoolExecutor(
+                max_workers=min(settings.workers, len(tasks)),
+                mp_context=mp.get_context("spawn"),
+                initializer=_worker_init,
+            )
+            try:
+                futures = {ex.submit(_omct_task, tasks[i]): i for i in order}
+                for fut in cf.as_completed(futures):
+                    points[futures[fut]] = fut.result()
+                    if progress:
+                        progress(len(points), len(tasks))
+            except BaseException:
+                _stop_pool(ex)
+                raise
+            ex.shutdown(wait=True)
+        else:
+            for i in order:
+                points[i] = _omct_task(tasks[i])
+                if progress:
+                    progress(len(points), len(tasks))
+        pts = [points[i] for i in range(len(tasks))]
+        write_table(tmp / "omct.csv", pts)
+        meta = {
+            "atlas_mpc_version": __version__,
+            "settings": {
+                "controllers": list(settings.controllers),
+                "rows": {
+                    r: {"input": ROWS[r][0], "output": ROWS[r][1], "gain_unit": gain_unit(r)}
+                    for r in settings.rows
+                },
+                "frequencies_rad_s": list(settings.frequencies),
+                "preview": str(settings.preview),
+                "amplitudes": {
+                    "angular_rate_rad_s": AMPLITUDES["w"],
+                    "specific_force_m_s2": AMPLITUDES["f"],
+                },
+                "settle": {"periods": SETTLE_PERIODS, "min_s": SETTLE_MIN_S},
+                "measure": {"periods": MEASURE_PERIODS, "min_s": MEASURE_MIN_S},
+            },
+            "config": cfg.to_dict(),
+            "points": [p.to_dict() for p in pts],
+        }
+        (tmp / "omct.json").write_text(dumps_json(meta), encoding="utf-8")
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+        for group, rows in ROW_GROUPS.items():
+            sel = [r for r in rows if r in settings.rows]
+            if sel:
+                fig = bode_figure(pts, sel, title=f"OMCT, {group} rows")
+                FigureCanvasAgg(fig)
+                fig.savefig(tmp / f"omct_{group}.png", dpi=90)
+        (tmp / "report.html").write_text(omct_report(pts, meta), encoding="utf-8")
+    return Path(out_dir)

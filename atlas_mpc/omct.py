@@ -1,0 +1,279 @@
+"""Objective motion cueing test (docs/design.md §9): the frequency response of the
+cueing controller and the platform together.
+
+Each test point is a closed-loop run of one controller on the plant with one input
+channel of the reference excited by a sinusoid, ``u(t) = u_0 + A sin(ω t)``, and the
+others at rest (angular velocity zero, specific force ``[0, 0, g]``). The output is the
+platform's body rate or specific force at the head on the named channel. After the
+response has settled (:func:`point_timing`), the first-harmonic components of input and
+output over whole periods give the gain and the phase (:func:`first_harmonic`).
+
+Rows (ICAO 9625 Attachment F layout), ``input → output``:
+
+========== ================ =================
+row        input            output
+========== ================ =================
+roll       ω_x [rad/s]      Ω_B,x [rad/s]
+pitch      ω_y              Ω_B,y
+yaw        ω_z              Ω_B,z
+surge      f_x [m/s²]       f_B,x [m/s²]
+sway       f_y              f_B,y
+heave      f_z (about g)    f_B,z
+pitch-surge ω_y             f_B,x   (gain in (m/s²)/(rad/s))
+roll-sway  ω_x              f_B,y
+surge-pitch f_x             Ω_B,y   (gain in (rad/s)/(m/s²))
+sway-roll  f_y              Ω_B,x
+========== ================ =================
+
+Input amplitudes are the project's own (:data:`AMPLITUDES`), not ICAO's; each point
+records the platform's limit use, and points where a limit was reached are flagged.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from atlas_mpc.config import GRAVITY, Preview
+from atlas_mpc.errors import AtlasMpcError
+from atlas_mpc.profiles import Profile
+
+#: Reference channels, in the order of ``[f_ref (3), ω_ref (3)]``.
+CHANNELS = ("fx", "fy", "fz", "wx", "wy", "wz")
+#: The ten rows: name → (input channel, output channel).
+ROWS: dict[str, tuple[str, str]] = {
+    "roll": ("wx", "wx"),
+    "pitch": ("wy", "wy"),
+    "yaw": ("wz", "wz"),
+    "surge": ("fx", "fx"),
+    "sway": ("fy", "fy"),
+    "heave": ("fz", "fz"),
+    "pitch-surge": ("wy", "fx"),
+    "roll-sway": ("wx", "fy"),
+    "surge-pitch": ("fx", "wy"),
+    "sway-roll": ("fy", "wx"),
+}
+#: Row groups, one figure each.
+ROW_GROUPS = {
+    "rotational": ("roll", "pitch", "yaw"),
+    "translational": ("surge", "sway", "heave"),
+    "cross-coupling": ("pitch-surge", "roll-sway", "surge-pitch", "sway-roll"),
+}
+#: The twelve test frequencies ω = 10^(k/5) rad/s, k = −5 … 6.
+DEFAULT_FREQUENCIES = tuple(10.0 ** (k / 5) for k in range(-5, 7))
+#: Input amplitudes: angular rate [rad/s] (about 5.7°/s) and specific force [m/s²].
+AMPLITUDES = {"w": 0.1, "f": 0.5}
+#: Settling before the measurement, and the measured stretch: whole periods, at least
+#: these many periods and seconds [s].
+SETTLE_PERIODS, SETTLE_MIN_S = 2, 8.0
+MEASURE_PERIODS, MEASURE_MIN_S = 2, 6.0
+
+UNITS = {"w": "rad/s", "f": "m/s²"}
+#: The controllers an OMCT can run (those of ``atlas-mpc cue``).
+OMCT_CONTROLLERS = ("mpc", "lqr", "washout")
+
+
+def gain_unit(row: str) -> str:
+    """Unit of the gain of ``row`` (output unit per input unit; "-" when they agree)."""
+    i, o = ROWS[row]
+    return "-" if i[0] == o[0] else f"({UNITS[o[0]]})/({UNITS[i[0]]})"
+
+
+def first_harmonic(t: np.ndarray, y: np.ndarray, omega: float) -> complex:
+    """First-harmonic component ``Y`` of ``y(t) ≈ c + Re(Y e^{iωt})`` by least squares
+    on ``[1, cos ωt, sin ωt]``; exact for a sinusoid plus a constant, and over whole
+    periods of a uniform grid the same as the Fourier coefficient."""
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    M = np.column_stack([np.ones_like(t), np.cos(omega * t), np.sin(omega * t)])
+    (_, a, b), *_ = np.linalg.lstsq(M, y, rcond=None)
+    return complex(a, -b)  # a cos + b sin = Re((a − i b) e^{iωt})
+
+
+def point_timing(omega: float, dt: float) -> tuple[int, int]:
+    """``(n_settle, n_measure)`` samples at step ``dt`` [s] for frequency ``omega``: whole
+    periods (rounded to the grid), at least the configured periods and seconds."""
+    period = 2 * math.pi / omega
+    settle = max(SETTLE_PERIODS, math.ceil(SETTLE_MIN_S / period)) * period
+    measure = max(MEASURE_PERIODS, math.ceil(MEASURE_MIN_S / period)) * period
+    return round(settle / dt), round(measure / dt)
+
+
+def omct_profile(row: str, omega: float, dt: float, amplitude: float | None = None) -> Profile:
+    """The reference of one test point on the grid ``dt``: rest, with the row's input
+    channel excited by ``amplitude sin(ω t)`` (about ``g`` for heave)."""
+    if row not in ROWS:
+        raise AtlasMpcError(f"unknown OMCT row {row!r}; rows: {', '.join(ROWS)}")
+    if not (math.isfinite(omega) and omega > 0):
+        raise AtlasMpcError(f"OMCT frequency must be a positive number of rad/s, got {omega!r}")
+    if omega * dt > math.pi / 4:
+        raise AtlasMpcError(
+            f"OMCT frequency {omega:g} rad/s is too fast for the {dt:g} s control period "
+            f"(at most {math.pi / 4 / dt:.3g} rad/s: 8 samples per period)"
+        )
+    inp = ROWS[row][0]
+    A = AMPLITUDES[inp[0]] if amplitude is None else amplitude
+    n_settle, n_measure = point_timing(omega, dt)
+    t = dt * np.arange(n_settle + n_measure + 1)
+    u = np.zeros((t.size, 6))
+    u[:, 2] = GRAVITY
+    u[:, CHANNELS.index(inp)] += A * np.sin(omega * t)
+    return Profile(
+        t=t,
+        f_ref=u[:, 0:3],
+        omega_ref=u[:, 3:6],
+        path=f"omct:{row}@{omega:.6g}rad/s",
+        metadata={"omct_row": row, "omega_rad_s": repr(omega), "amplitude": repr(A)},
+    )
+
+
+@dataclass(frozen=True)
+class OmctPoint:
+    """One test point: the response of ``controller`` on ``row`` at ``omega``.
+
+    ``gain`` is ``|Y|/|U|`` (units :func:`gain_unit`), ``phase_deg`` ``arg(Y/U)`` in
+    degrees in (−180, 180]. ``limited`` is true where a limit was reached (a command
+    scaled into a limit, a fallback, a plant-side violation, the gantry beyond 95 % of
+    its stroke, or the skid limit at its margin).
+    """
+
+    controller: str
+    row: str
+    input: str
+    output: str
+    omega_rad_s: float
+    amplitude: float
+    gain: float
+    phase_deg: float
+    limited: bool
+    violations: int
+    limited_commands: int
+    fallbacks: int
+    peak_skid_utilisation: float
+    peak_workspace_utilisation: float
+    E: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def _channel(result: Any, name: str) -> np.ndarray:
+    i = CHANNELS.index(name)
+    return result.f_B[:, i] if i < 3 else result.omega_B[:, i - 3]
+
+
+def measure_point(
+    result: Any, metrics: Any, profile: Profile, controller: str, row: str, omega: float
+) -> OmctPoint:
+    """Gain and phase of one closed-loop test run (``result``, its ``metrics``) over the
+    whole periods after settling."""
+    n_settle, _ = point_timing(omega, result.dt)
+    inp, out = ROWS[row]
+    sl = slice(n_settle, None)
+    t = result.t[sl]
+    u = np.hstack([profile.f_ref, profile.omega_ref])[sl, CHANNELS.index(inp)]
+    H = first_harmonic(t, _channel(result, out)[sl], omega) / first_harmonic(t, u, omega)
+    skid = metrics.peak_skid_utilisation
+    limited = bool(
+        metrics.limited_commands
+        or metrics.fallbacks
+        or metrics.violations
+        or metrics.peak_workspace_utilisation > 0.95
+        or not skid < 0.97
+    )
+    return OmctPoint(
+        controller=controller,
+        row=row,
+        input=inp,
+        output=out,
+        omega_rad_s=omega,
+        amplitude=AMPLITUDES[inp[0]],
+        gain=float(abs(H)),
+        phase_deg=float(np.degrees(np.angle(H))),
+        limited=limited,
+        violations=metrics.violations,
+        limited_commands=metrics.limited_commands,
+        fallbacks=metrics.fallbacks,
+        peak_skid_utilisation=skid,
+        peak_workspace_utilisation=metrics.peak_workspace_utilisation,
+        E=metrics.score.E,
+    )
+
+
+@dataclass(frozen=True)
+class OmctSettings:
+    """What an OMCT run covers."""
+
+    controllers: tuple[str, ...] = ("mpc", "lqr", "washout")
+    rows: tuple[str, ...] = tuple(ROWS)
+    frequencies: tuple[float, ...] = DEFAULT_FREQUENCIES
+    preview: Preview = Preview.HOLD
+    workers: int = 2
+    keep_runs: bool = False
+
+    def __post_init__(self) -> None:
+        if not self.controllers:
+            raise AtlasMpcError("omct needs at least one controller")
+        for c in self.controllers:
+            if c not in OMCT_CONTROLLERS:
+                raise AtlasMpcError(
+                    f"unknown controller {c!r}; available: {', '.join(OMCT_CONTROLLERS)}"
+                )
+        if not self.rows:
+            raise AtlasMpcError("omct needs at least one row")
+        for r in self.rows:
+            if r not in ROWS:
+                raise AtlasMpcError(f"unknown OMCT row {r!r}; rows: {', '.join(ROWS)}")
+        if not self.frequencies:
+            raise AtlasMpcError("omct needs at least one frequency")
+        for w in self.frequencies:
+            if not (isinstance(w, int | float) and math.isfinite(w) and w > 0):
+                raise AtlasMpcError(f"OMCT frequencies must be positive rad/s, got {w!r}")
+        if isinstance(self.workers, bool) or not isinstance(self.workers, int) or self.workers < 1:
+            raise AtlasMpcError(f"workers must be a positive integer (got {self.workers!r})")
+
+
+def write_table(path: Path, points: Sequence[OmctPoint]) -> None:
+    import csv
+
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh)
+        w.writerow(
+            [
+                "controller",
+                "row",
+                "input",
+                "output",
+                "omega_rad_s",
+                "amplitude",
+                "gain",
+                "gain_unit",
+                "phase_deg",
+                "limited",
+                "violations",
+                "peak_workspace_utilisation",
+            ]
+        )
+        for p in points:
+            w.writerow(
+                [
+                    p.controller,
+                    p.row,
+                    p.input,
+                    p.output,
+                    repr(p.omega_rad_s),
+                    repr(p.amplitude),
+                    repr(p.gain),
+                    gain_unit(p.row),
+                    repr(p.phase_deg),
+                    int(p.limited),
+                    p.violations,
+                    repr(p.peak_workspace_utilisation),
+                ]
+            )

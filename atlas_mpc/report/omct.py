@@ -1,0 +1,91 @@
+"""Figures and the HTML page of the objective motion cueing test (:mod:`atlas_mpc.omct`).
+
+Headless (Agg canvas, no pyplot state), never blocks; every function returns its result.
+"""
+
+from __future__ import annotations
+
+import html
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from atlas_mpc.omct import ROW_GROUPS, ROWS, OmctPoint, gain_unit
+
+
+def bode_figure(points: Sequence[OmctPoint], rows: Sequence[str], title: str) -> Figure:
+    """Gain (log) and phase [deg] against frequency [rad/s] for each row, controllers
+    overlaid; points where a limit was reached are drawn hollow."""
+    fig = Figure(figsize=(4.2 * len(rows), 6.5), constrained_layout=True)
+    ax = fig.subplots(2, len(rows), sharex=True, squeeze=False)
+    controllers = list(dict.fromkeys(p.controller for p in points))
+    for j, row in enumerate(rows):
+        for c in controllers:
+            sel = sorted(
+                (p for p in points if p.row == row and p.controller == c),
+                key=lambda p: p.omega_rad_s,
+            )
+            if not sel:
+                continue
+            w = np.array([p.omega_rad_s for p in sel])
+            g = np.array([max(p.gain, 1e-6) for p in sel])
+            ph = np.array([p.phase_deg for p in sel])
+            lim = np.array([p.limited for p in sel])
+            (line,) = ax[0, j].loglog(w, g, "-", label=c)
+            ax[1, j].semilogx(w, ph, "-", color=line.get_color())
+            for a, y in ((ax[0, j], g), (ax[1, j], ph)):
+                a.plot(w[~lim], y[~lim], "o", color=line.get_color(), ms=4)
+                a.plot(w[lim], y[lim], "o", mfc="none", color=line.get_color(), ms=6)
+        i, o = ROWS[row]
+        ax[0, j].set_title(f"{row}: {i} → {o}")
+        ax[0, j].set_ylabel(f"gain [{gain_unit(row)}]")
+        ax[1, j].set_ylabel("phase [deg]")
+        ax[1, j].set_xlabel("ω [rad/s]")
+        ax[1, j].set_ylim(-200, 200)
+        ax[0, j].grid(True, which="both", alpha=0.3)
+        ax[1, j].grid(True, which="both", alpha=0.3)
+    ax[0, 0].legend(fontsize=8)
+    fig.suptitle(f"{title} (hollow: a limit was reached)")
+    return fig
+
+
+def _png(fig: Figure) -> str:
+    from atlas_mpc.report.html import _png as png
+
+    return png(fig)
+
+
+def omct_report(points: Sequence[OmctPoint], meta: dict[str, Any]) -> str:
+    """Self-contained HTML page: settings, one Bode figure per row group, the table."""
+    s = meta["settings"]
+    rows_present = [r for r in ROWS if any(p.row == r for p in points)]
+    parts = [
+        "<!DOCTYPE html><html><head><meta charset='utf-8'><title>atlas_mpc OMCT</title>",
+        "<style>body{font-family:sans-serif;margin:2em}table{border-collapse:collapse}"
+        "td,th{border:1px solid #999;padding:3px 6px;text-align:right}img{max-width:100%}"
+        "</style></head><body><h1>atlas_mpc: objective motion cueing test</h1>",
+        f"<p>Controllers {html.escape(', '.join(s['controllers']))}, preview "
+        f"{html.escape(s['preview'])}; input amplitudes "
+        f"{s['amplitudes']['angular_rate_rad_s']} rad/s (angular rate), "
+        f"{s['amplitudes']['specific_force_m_s2']} m/s² (specific force); gain and phase of "
+        "the output's first harmonic over the input's, over whole periods after settling "
+        "(docs/design.md §9). Hollow markers and <i>limited</i>: a limit was reached.</p>",
+    ]
+    for group, rows in ROW_GROUPS.items():
+        sel = [r for r in rows if r in rows_present]
+        if sel:
+            parts.append(f"<h2>{group}</h2><img src='{_png(bode_figure(points, sel, group))}'>")
+    parts.append(
+        "<h2>table</h2><table><tr><th>controller</th><th>row</th><th>ω [rad/s]</th>"
+        "<th>gain</th><th>unit</th><th>phase [deg]</th><th>limited</th></tr>"
+    )
+    for p in points:
+        parts.append(
+            f"<tr><td>{p.controller}</td><td>{p.row}</td><td>{p.omega_rad_s:.3f}</td>"
+            f"<td>{p.gain:.3g}</td><td>{html.escape(gain_unit(p.row))}</td>"
+            f"<td>{p.phase_deg:+.1f}</td><td>{'yes' if p.limited else ''}</td></tr>"
+        )
+    parts.append("</table></body></html>")
+    return "\n".join(parts)

@@ -1,0 +1,166 @@
+"""The objective motion cueing test: the estimator against signals of known gain and
+phase, a controller of known linear response against its transfer function, and the
+outputs."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import math
+
+import control as ct
+import numpy as np
+import pytest
+from helpers import fast_config
+
+from atlas_mpc.cli import main
+from atlas_mpc.config import Config
+from atlas_mpc.controllers.washout import rotational_highpass
+from atlas_mpc.errors import AtlasMpcError
+from atlas_mpc.jobs import omct, omct_point
+from atlas_mpc.omct import (
+    DEFAULT_FREQUENCIES,
+    ROWS,
+    OmctSettings,
+    first_harmonic,
+    omct_profile,
+    point_timing,
+)
+
+#: The estimator is exact for a sinusoid plus a constant.
+HARMONIC_TOL = 1e-9
+#: A linear controller reproduces its transfer function to these (issue #13).
+GAIN_RTOL, PHASE_TOL_DEG = 0.01, 1.0
+
+
+def test_first_harmonic_is_exact_for_a_sinusoid_with_offset():
+    """Gain and phase of a sinusoid with an offset come back to 1e-9, whatever the window
+    (whole periods or not) and the sampling."""
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        w = 10 ** rng.uniform(-1, 1.2)
+        A, phi, c = rng.uniform(0.1, 5), rng.uniform(-math.pi, math.pi), rng.normal()
+        t = np.sort(rng.uniform(0, rng.uniform(3, 30), size=400))
+        y = c + A * np.cos(w * t + phi)
+        Y = first_harmonic(t, y, w)
+        assert abs(Y) == pytest.approx(A, abs=HARMONIC_TOL)
+        assert np.angle(Y) == pytest.approx(phi, abs=HARMONIC_TOL)
+
+
+def test_the_twelve_frequencies_and_ten_rows():
+    """The default frequencies are 10^(k/5) rad/s, k = −5 … 6, and the rows are the ten of
+    the test (six direct, four cross-couplings)."""
+    assert len(DEFAULT_FREQUENCIES) == 12
+    assert DEFAULT_FREQUENCIES[0] == pytest.approx(0.1)
+    assert DEFAULT_FREQUENCIES[-1] == pytest.approx(15.8489, rel=1e-4)
+    assert len(ROWS) == 10 and sum(i == o for i, o in ROWS.values()) == 6
+
+
+def test_test_profile_excites_one_channel_and_measures_whole_periods():
+    """A test profile is rest (ω = 0, f = [0, 0, g]) but for one sinusoidal channel; the
+    measured stretch is a whole number of periods (to the grid)."""
+    dt = 0.05
+    for row in ("roll", "heave", "surge-pitch"):
+        w = 1.0
+        p = omct_profile(row, w, dt)
+        u = np.hstack([p.f_ref, p.omega_ref])
+        i = ("fx", "fy", "fz", "wx", "wy", "wz").index(ROWS[row][0])
+        rest = np.array([0, 0, 9.80665, 0, 0, 0])
+        others = [j for j in range(6) if j != i]
+        np.testing.assert_allclose(u[:, others], np.tile(rest[others], (u.shape[0], 1)))
+        _, n_measure = point_timing(w, dt)
+        periods = n_measure * dt * w / (2 * math.pi)
+        assert abs(periods - round(periods)) <= 0.5 * dt * w / (2 * math.pi) + 1e-12  # to the grid
+
+
+@pytest.mark.parametrize("row", ["roll", "pitch", "yaw"])
+def test_washout_on_the_ideal_platform_reproduces_its_transfer_function(row):
+    """The classical washout on the ideal platform is linear in the rotational rows: the
+    OMCT's gain and phase equal those of its high-pass filter (discretised with zero-order
+    hold at the control period, evaluated at e^{iω dt}) within 1 % and 1°."""
+    cfg = Config()
+    dt = cfg.mpc.dt
+    sysd = ct.sample_system(ct.tf2ss(rotational_highpass(cfg.washout)), dt, method="zoh")
+    for w in (0.251, 1.0, 3.981):
+        pt = omct_point(cfg, "washout", row, w)
+        H = complex(ct.evalfr(sysd, np.exp(1j * w * dt)))
+        assert pt.gain == pytest.approx(abs(H), rel=GAIN_RTOL)
+        assert pt.phase_deg == pytest.approx(np.degrees(np.angle(H)), abs=PHASE_TOL_DEG)
+        assert not pt.limited
+
+
+def test_mpc_point_runs_in_real_time_mode_within_limits():
+    """An MPC test point runs with the hold preview and stays within every limit at a
+    small roll-rate input."""
+    cfg = fast_config(10)
+    pt = omct_point(
+        dataclasses.replace(cfg, mpc=dataclasses.replace(cfg.mpc, preview="hold")),
+        "mpc",
+        "roll",
+        3.0,
+    )
+    assert math.isfinite(pt.gain) and pt.violations == 0
+
+
+def test_omct_writes_table_json_figures_and_report(tmp_path):
+    """`omct` writes omct.csv (the documented columns, one row per point), omct.json
+    (settings, amplitudes, configuration, version), one figure per row group and a
+    self-contained report; with keep_runs, each point's run directory."""
+    settings = OmctSettings(
+        controllers=("washout", "lqr"),
+        rows=("roll", "sway", "sway-roll"),
+        frequencies=(2.0, 5.0),
+        workers=1,
+        keep_runs=True,
+    )
+    out = omct(fast_config(10), settings, tmp_path / "o")
+    with open(out / "omct.csv", encoding="utf-8") as fh:
+        table = list(csv.DictReader(fh))
+    assert len(table) == 2 * 3 * 2
+    for col in (
+        "controller",
+        "row",
+        "input",
+        "output",
+        "omega_rad_s",
+        "amplitude",
+        "gain",
+        "gain_unit",
+        "phase_deg",
+    ):
+        assert col in table[0]
+    meta = json.loads((out / "omct.json").read_text())
+    assert meta["settings"]["preview"] == "hold" and meta["atlas_mpc_version"]
+    assert meta["settings"]["rows"]["sway-roll"]["gain_unit"] == "(rad/s)/(m/s²)"
+    for g in ("rotational", "translational", "cross-coupling"):
+        assert (out / f"omct_{g}.png").stat().st_size > 1000
+    page = (out / "report.html").read_text()
+    assert page.count("<img src='data:image/png;base64,") == 3
+    assert (out / "runs" / "lqr" / "sway" / "2" / "run.json").is_file()
+
+
+@pytest.mark.parametrize(
+    "args,needle",
+    [
+        (["--rows", "roll,barrel"], "barrel"),
+        (["--frequencies", "1,1000"], "too fast"),
+        (["--frequencies", "1,-2"], "positive"),
+    ],
+)
+def test_bad_omct_arguments_are_one_line_errors(tmp_path, capsys, args, needle):
+    """Unknown rows and impossible frequencies are refused before any work, in one line."""
+    code = main(["omct", "--controller", "washout", *args, "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert code == 2 and needle in err and "Traceback" not in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_settings_are_validated():
+    """OmctSettings refuses unknown controllers, empty selections and bad workers."""
+    with pytest.raises(AtlasMpcError, match="controller"):
+        OmctSettings(controllers=("pid",))
+    with pytest.raises(AtlasMpcError, match="row"):
+        OmctSettings(rows=())
+    with pytest.raises(AtlasMpcError, match="workers"):
+        OmctSettings(workers=0)
