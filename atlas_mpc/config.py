@@ -387,25 +387,26 @@ class MpcParams:
     spinning after a manoeuvre).
     """
 
-    # Defaults from the recorded sweep in reports/tuning (trial 37 of 60, NSGA-II over the
-    # weights and N on three hard car/aircraft profiles; rule min-E), 4 significant digits.
+    # Defaults from the recorded 6-DOF sweep in reports/tuning (trial 27 of 40, NSGA-II over
+    # the perception, washout and gantry weights at N = 50 on three hard car/aircraft
+    # profiles; rule min-E), 4 significant digits; the torque weights from the 3-DOF sweep.
     dt: float = 0.05  # shooting interval = control period [s]
     horizon_steps: int = 50  # N (2.5 s)
     preview: Preview = Preview.ORACLE
     preview_decay_time: float = 0.3  # [s] time constant of the ``decay`` preview
     kinematics: str = "exact"
-    weight_specific_force: float = 37.56
-    weight_angular_velocity: float = 808.2
+    weight_specific_force: float = 51.76
+    weight_angular_velocity: float = 1999.0
     weight_torque: float = 3.571e-8
     weight_torque_rate: float = 5.405e-8
-    weight_tilt_rate: float = 2218.0
-    weight_rate_tracking: float = 8.026
+    weight_tilt_rate: float = 395.9
+    weight_rate_tracking: float = 2.824
     # gantry (ignored when gantry.enabled is false): washout of position and velocity
     # toward the centre, acceleration and its rate (jerk)
-    weight_gantry_position: float = 1.0  # [1/m²]
-    weight_gantry_velocity: float = 1.0  # [1/(m/s)²]
-    weight_gantry_acceleration: float = 1e-3  # [1/(m/s²)²]
-    weight_gantry_jerk: float = 1e-3  # [1/(m/s³)²]
+    weight_gantry_position: float = 6.859  # [1/m²]
+    weight_gantry_velocity: float = 8.663  # [1/(m/s)²]
+    weight_gantry_acceleration: float = 5.628e-3  # [1/(m/s²)²]
+    weight_gantry_jerk: float = 3.691e-2  # [1/(m/s³)²]
     rk4_substeps: int = 1
     constraint_margin: float = 0.02  # fraction kept below the skid and torque limits [-]
     # the contact is never known exactly: the skid and contact limits hold for every

@@ -659,6 +659,15 @@ def test_shipped_defaults_file_is_the_default_configuration(capsys, tmp_path):
     from atlas_mpc.config import DEFAULTS_TOML
 
     assert load_config(DEFAULTS_TOML) == Config()
+    import tomllib
+
+    shipped = tomllib.loads(DEFAULTS_TOML.read_text(encoding="utf-8"))
+    for name, (cls, deg) in __import__(
+        "atlas_mpc.config", fromlist=["_SECTIONS"]
+    )._SECTIONS.items():
+        radian = {t for t, _ in deg.values()}
+        keys = {f.name for f in dataclasses.fields(cls) if f.name not in radian} | set(deg)
+        assert set(shipped[name]) == keys, name  # every key, none missing
     assert main(["defaults"]) == 0
     out = tmp_path / "mine.toml"
     out.write_text(capsys.readouterr().out)
