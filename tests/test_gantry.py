@@ -33,6 +33,13 @@ INTEGRATION_TOL = 1e-8
 #: E of the sphere-only MPC before the gantry existed (fast_config(10), rti, the 4 s
 #: synthetic 8 m/s² braking from 60 km/h), measured at the commit before the change.
 E_BEFORE_GANTRY = 18.226587117214144
+#: The defaults of that commit (the 3-DOF sweep's weights).
+WEIGHTS_BEFORE_GANTRY = {
+    "weight_specific_force": 37.56,
+    "weight_angular_velocity": 808.2,
+    "weight_rate_tracking": 8.026,
+    "weight_tilt_rate": 2218.0,
+}
 
 
 def _braking_profile(duration: float = 4.0) -> Profile:
@@ -121,7 +128,9 @@ def test_recoverability_is_the_stopping_distance():
 def test_gantry_disabled_gives_the_sphere_only_controller_unchanged():
     """`[gantry] enabled = false` is the 3-DOF controller as it was before the gantry:
     the same E on the braking profile to 1e-6."""
-    cfg = dataclasses.replace(fast_config(10), gantry=GantryParams(enabled=False))
+    cfg = dataclasses.replace(
+        fast_config(10, **WEIGHTS_BEFORE_GANTRY), gantry=GantryParams(enabled=False)
+    )
     prof = _braking_profile()
     m = run_metrics(simulate(cfg, prof, MpcController(cfg, prof)), cfg)
     assert m.score.E == pytest.approx(E_BEFORE_GANTRY, abs=1e-6)

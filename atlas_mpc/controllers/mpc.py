@@ -168,7 +168,10 @@ class MpcController:
             z, w = lag_augmented(
                 state.p_G, state.v_G, state.a_G, self.config.gantry.lag_time_constant
             )
-            parts.update(p=z, v=w, a_prev=self._a_prev)
+            # the acceleration the period starts from is the measured one (the servo
+            # lags the last command): the skid limits at the period's start and the jerk
+            # are taken from it, as the last check does
+            parts.update(p=z, v=w, a_prev=state.a_G)
         return L.x.pack(parts)
 
     def step(self, k: int, state: PlatformState) -> ControlStep:
