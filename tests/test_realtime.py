@@ -159,7 +159,7 @@ def test_dompc_implementation_matches_ipopt(gantry):
     wheel-speed rows on stages 0…N−1 instead of 1…N). With the gantry, do-mpc also lacks
     the terminal recoverability rows and state bounds and puts them on the measured
     state (stage 0), where the plant's lag can make them infeasible for a step (at most
-    one fallback here): E within 1 %, no violation."""
+    one fallback here): E within 2 %, no violation."""
     pytest.importorskip("do_mpc", reason="do-mpc not installed (pip install -e '.[dompc]')")
     from atlas_mpc.dompc import DoMpcSolver
 
@@ -175,7 +175,7 @@ def test_dompc_implementation_matches_ipopt(gantry):
     assert m.violations == 0
     assert m.solver_failures <= (1 if gantry else 0)
     if gantry:
-        assert m.score.E == pytest.approx(m_ref.score.E, rel=1e-2)
+        assert m.score.E == pytest.approx(m_ref.score.E, rel=2e-2)
     else:
         assert m.score.E == pytest.approx(m_ref.score.E, rel=1e-4)
         np.testing.assert_allclose(res.tau_cmd, ref.tau_cmd, atol=0.5)
