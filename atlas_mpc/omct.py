@@ -112,10 +112,10 @@ def omct_profile(row: str, omega: float, dt: float, amplitude: float | None = No
         raise AtlasMpcError(f"unknown OMCT row {row!r}; rows: {', '.join(ROWS)}")
     if not (math.isfinite(omega) and omega > 0):
         raise AtlasMpcError(f"OMCT frequency must be a positive number of rad/s, got {omega!r}")
-    if omega * dt > math.pi / 4:
+    if omega * dt > math.pi / 2:
         raise AtlasMpcError(
             f"OMCT frequency {omega:g} rad/s is too fast for the {dt:g} s control period "
-            f"(at most {math.pi / 4 / dt:.3g} rad/s: 8 samples per period)"
+            f"(at most {math.pi / 2 / dt:.3g} rad/s: 4 samples per period)"
         )
     inp = ROWS[row][0]
     A = AMPLITUDES[inp[0]] if amplitude is None else amplitude
