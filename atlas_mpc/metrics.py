@@ -122,6 +122,9 @@ class RunMetrics:
     step_time_ms_p99: float
     step_time_ms_max: float
     n_steps: int
+    worst_step_time_s: float = 0.0  # t of the slowest controller step [s]
+    worst_step_after_startup_ms: float = 0.0  # slowest step after the start-up solve [ms]
+    real_time_factor: float = float("inf")  # simulated seconds per controller second
 
     @property
     def wheel_violations(self) -> int:
@@ -191,4 +194,11 @@ def run_metrics(result: SimulationResult, config: Config) -> RunMetrics:
         step_time_ms_p99=float(np.percentile(st, 99)),
         step_time_ms_max=float(np.max(st)),
         n_steps=result.n_steps,
+        worst_step_time_s=float(result.t[int(np.argmax(st))]),
+        worst_step_after_startup_ms=float(np.max(st[1:])) if st.size > 1 else 0.0,
+        real_time_factor=(
+            float(result.n_steps * result.dt / (np.sum(st) / 1e3))
+            if np.sum(st) > 0
+            else float("inf")
+        ),
     )

@@ -45,8 +45,11 @@ def format_run_summary(run: Any) -> str:
             else ["gantry      off (sphere only)"]
         ),
         f"solver      step time p50 {m.step_time_ms_p50:.1f} ms, p99 {m.step_time_ms_p99:.1f} "
-        f"ms, max {m.step_time_ms_max:.1f} ms; fallbacks {m.fallbacks}, "
+        f"ms, max {m.step_time_ms_max:.1f} ms (at t = {m.worst_step_time_s:.2f} s; after "
+        f"start-up {m.worst_step_after_startup_ms:.1f} ms); fallbacks {m.fallbacks}, "
         f"failures {m.solver_failures}, limited commands {m.limited_commands}",
+        f"real time   {m.real_time_factor:.2f}× (simulated seconds per controller second; "
+        f"≥ 1: the controller keeps up with a {run.result.dt * 1e3:.0f} ms period)",
     ]
     if run.out_dir is not None:
         lines.append(f"written     {run.out_dir}/ (commands.csv, trajectory.csv, run.json)")
