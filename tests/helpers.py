@@ -23,3 +23,52 @@ def roll_step_profile(duration: float = 3.0, rate: float = 2.5, dt: float = 0.05
     w = np.column_stack([rate * smoothstep(t, 0.5, 0.1), np.zeros_like(t), np.zeros_like(t)])
     f = np.tile([0.0, 0.0, 9.80665], (t.size, 1))
     return Profile(t=t, f_ref=f, omega_ref=w, path="roll_step.csv")
+
+
+def inject_solver_fault(monkeypatch, controller, fault, calls) -> None:
+    """Make ``controller``'s solver apply ``fault`` (result → result, or raise) on the
+    solve calls numbered in ``calls`` (1-based); the other calls are untouched."""
+    real = controller.solver.solve
+    count = {"n": 0}
+
+    def faulty(*a, **k):
+        count["n"] += 1
+        r = real(*a, **k)
+        return fault(r) if count["n"] in calls else r
+
+    monkeypatch.setattr(controller.solver, "solve", faulty)
+
+
+def terminate_after(argv: list[str], seconds: float, timeout: float = 60.0):
+    """Run the CLI ``argv`` in a subprocess (compilation off), send SIGTERM after
+    ``seconds``; returns ``(returncode, stderr)``."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    env = {**os.environ, "ATLAS_MPC_COMPILE": "0"}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "atlas_mpc.cli", *argv],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
+    # wait until the child has installed its SIGTERM handler (Linux: SigCgt in
+    # /proc/PID/status), so a slow start under load cannot turn the test into a kill
+    deadline = time.monotonic() + 30.0
+    while time.monotonic() < deadline and proc.poll() is None:
+        try:
+            status = open(f"/proc/{proc.pid}/status", encoding="ascii").read()
+            caught = int(status.split("SigCgt:")[1].split()[0], 16)
+            if caught & (1 << (signal.SIGTERM - 1)):
+                break
+        except (OSError, IndexError, ValueError):
+            break  # no /proc: fall back to the plain delay
+        time.sleep(0.05)
+    time.sleep(seconds)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=timeout)
+    return proc.returncode, err

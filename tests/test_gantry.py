@@ -8,7 +8,7 @@ import json
 
 import numpy as np
 import pytest
-from helpers import fast_config
+from helpers import fast_config, inject_solver_fault
 from scipy.integrate import solve_ivp
 
 from atlas_mpc.config import GRAVITY, Config, ConfigError, GantryParams, config_from_dict
@@ -207,15 +207,12 @@ def test_persistent_solver_failure_brings_the_gantry_to_rest_inside(monkeypatch)
     prof = Profile(t=t, f_ref=np.tile([0, 0, GRAVITY], (t.size, 1)), omega_ref=np.zeros((81, 3)))
     start = PlatformState(p_G=np.array([0.3, -0.2, 0.1]), v_G=np.array([0.8, -0.6, 0.3]))
     ctrl = MpcController(cfg, prof)
-    real = ctrl.solver.solve
-    calls = {"n": 0}
-
-    def failing(*a, **k):
-        calls["n"] += 1
-        r = real(*a, **k)
-        return r if calls["n"] < 2 else dataclasses.replace(r, success=False, status="Injected")
-
-    monkeypatch.setattr(ctrl.solver, "solve", failing)
+    inject_solver_fault(
+        monkeypatch,
+        ctrl,
+        lambda r: dataclasses.replace(r, success=False, status="Injected"),
+        range(2, 10_000),
+    )
     result = simulate(cfg, prof, ctrl, initial_state=start)
     m = run_metrics(result, cfg)
     assert m.violations == 0 and m.fallbacks >= 70

@@ -12,16 +12,13 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
-import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers import fast_config, roll_step_profile
+from helpers import fast_config, inject_solver_fault, roll_step_profile, terminate_after
 
 from atlas_mpc.cli import main
 from atlas_mpc.config import Config, SimulationParams, config_from_dict, load_config
@@ -195,18 +192,8 @@ def test_sigterm_during_cue_leaves_nothing_behind(tmp_path):
         tmp_path / "long.csv", prof.t, prof.f_ref, prof.omega_ref, {"source": "synthetic"}
     )
     out = tmp_path / "outs" / "run"
-    env = {**os.environ, "ATLAS_MPC_COMPILE": "0"}
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "atlas_mpc.cli", "cue", str(path), "--out", str(out)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env=env,
-    )
-    time.sleep(4.0)
-    proc.send_signal(signal.SIGTERM)
-    _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 143, err
+    code, err = terminate_after(["cue", str(path), "--out", str(out)], 4.0)
+    assert code == 143, err
     assert "Traceback" not in err
     assert not out.exists()
     assert not (tmp_path / "outs").exists() or list((tmp_path / "outs").iterdir()) == []
@@ -257,28 +244,8 @@ def test_sigterm_during_compare_stops_the_workers_and_leaves_nothing(tmp_path):
         )
     out = tmp_path / "res" / "cmp"
     (tmp_path / "res").mkdir()
-    env = {**os.environ, "ATLAS_MPC_COMPILE": "0"}
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "atlas_mpc.cli",
-            "compare",
-            *paths,
-            "--out",
-            str(out),
-            "--workers",
-            "2",
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env=env,
-    )
-    time.sleep(8.0)
-    proc.send_signal(signal.SIGTERM)
-    _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 143, err
+    code, err = terminate_after(["compare", *paths, "--out", str(out), "--workers", "2"], 8.0)
+    assert code == 143, err
     time.sleep(3.0)  # a surviving worker would recreate its run directory by now
     assert list((tmp_path / "res").iterdir()) == []
 
@@ -442,15 +409,7 @@ def _fault_run(monkeypatch, fault, steps, profile=None, cfg=None):
     cfg = cfg or fast_config(10)
     prof = profile or roll_step_profile(duration=2.0)
     ctrl = MpcController(cfg, prof)
-    real = ctrl.solver.solve
-    calls = {"n": 0}
-
-    def faulty(*a, **k):
-        calls["n"] += 1
-        r = real(*a, **k)
-        return fault(r) if calls["n"] in steps else r
-
-    monkeypatch.setattr(ctrl.solver, "solve", faulty)
+    inject_solver_fault(monkeypatch, ctrl, fault, steps)
     result = simulate(cfg, prof, ctrl)
     return result, run_metrics(result, cfg), ctrl
 

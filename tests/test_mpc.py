@@ -6,7 +6,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from helpers import fast_config, roll_step_profile
+from helpers import fast_config, inject_solver_fault, roll_step_profile
 
 from atlas_mpc.config import GantryParams, SimulationParams, SolverParams
 from atlas_mpc.controllers.mpc import MpcController
@@ -183,17 +183,12 @@ def test_solver_failure_falls_back_to_shifted_plan(monkeypatch):
     cfg = fast_config(10)
     prof = roll_step_profile(duration=1.5)
     ctrl = MpcController(cfg, prof)
-    real = ctrl.solver.solve
-    calls = {"n": 0}
-
-    def flaky(*a, **k):
-        calls["n"] += 1
-        r = real(*a, **k)
-        if 12 <= calls["n"] <= 15:
-            return dataclasses.replace(r, success=False, status="Injected_Failure")
-        return r
-
-    monkeypatch.setattr(ctrl.solver, "solve", flaky)
+    inject_solver_fault(
+        monkeypatch,
+        ctrl,
+        lambda r: dataclasses.replace(r, success=False, status="Injected_Failure"),
+        range(12, 16),
+    )
     result = simulate(cfg, prof, ctrl)
     m = run_metrics(result, cfg)
     assert m.fallbacks == 4 and m.solver_failures == 4
