@@ -42,7 +42,12 @@ import numpy as np
 from atlas_mpc.config import Config
 from atlas_mpc.controllers.base import PlatformState
 from atlas_mpc.platform import AtlasPlatform
-from atlas_mpc.platform.contact import feasible_torque_scale, normal_force_map, worst_case_params
+from atlas_mpc.platform.contact import (
+    contact_scale,
+    feasible_torque_scale,
+    normal_force_map,
+    worst_case_params,
+)
 from atlas_mpc.platform.gantry import (
     brake_command,
     braking_acceleration,
@@ -114,10 +119,6 @@ class SafetyCheck:
             N0, _, G_acc = normal_force_map(self.params, self.model.geometry)
             self._N0, self._G_acc = N0, G_acc
 
-    def wheel_speeds(self, q: np.ndarray, omega_B: np.ndarray) -> np.ndarray:
-        """``ω = K R(q) Ω_B`` [rad/s] (exact kinematics)."""
-        return self._K_exact @ (quat_to_rotation(q) @ omega_B)
-
     def _wheel_speed_scale(self, q: np.ndarray, omega_B: np.ndarray, tau: np.ndarray) -> float:
         """Largest ``s ∈ [0, 1]`` keeping ``|ω(t + dt)| ≤ limit`` (``-1``: not even s = 0)."""
         R = quat_to_rotation(q)
@@ -147,8 +148,7 @@ class SafetyCheck:
             return np.zeros(3), ""
         a = np.asarray(accel, dtype=float).ravel()
         if a.shape != (3,) or not np.all(np.isfinite(a)):
-            brake = brake_command(*self._augmented(state), self.dt, self.a_brake)
-            return self._contact_limited(brake)[0], "gantry brake"
+            return self._gantry_brake(state), "gantry brake"
         reason = ""
         a_req = a.copy()
         a = np.clip(a, -self.acceleration_max, self.acceleration_max)
@@ -176,13 +176,16 @@ class SafetyCheck:
     def _contact_limited(self, a: np.ndarray) -> tuple[np.ndarray, bool]:
         """``a`` scaled so that the centre acceleration alone leaves every wheel at
         ``N ≥ N_min`` (with zero torque), and whether it had to be."""
-        dN = self._G_acc @ a
-        slack = self._N0 - self.params.normal_force_min
-        s = 1.0
-        for i in range(3):
-            if dN[i] < 0:
-                s = min(s, slack[i] / -dN[i])
+        s = min(1.0, contact_scale(self._N0, self._G_acc @ a, self.params.normal_force_min))
         return (max(0.0, s) * a, True) if s < 1.0 else (a, False)
+
+    def _gantry_brake(self, state: PlatformState) -> np.ndarray:
+        """The gantry's brake command (zeros without the gantry), contact-limited."""
+        if self.gantry is None:
+            return np.zeros(3)
+        return self._contact_limited(brake_command(*self._augmented(state), self.dt, self.a_brake))[
+            0
+        ]
 
     def check(
         self, state: PlatformState, tau: np.ndarray, accel_G: np.ndarray | None = None
@@ -224,13 +227,7 @@ class SafetyCheck:
     def _brake(self, state: PlatformState, reason: str) -> SafeCommand:
         q = np.asarray(state.q, float)
         omega_B = np.asarray(state.omega_B, float)
-        a = (
-            np.zeros(3)
-            if self.gantry is None
-            else self._contact_limited(
-                brake_command(*self._augmented(state), self.dt, self.a_brake)
-            )[0]
-        )
+        a = self._gantry_brake(state)
         R = quat_to_rotation(q)
         I_B = self.params.inertia_matrix
         M_B = I_B @ (-omega_B / BRAKE_TIME_CONSTANT) + np.cross(omega_B, I_B @ omega_B)

@@ -86,6 +86,17 @@ def static_normal_forces(p: PlatformParams, g: WheelGeometry) -> np.ndarray:
     return normal_forces(p, g, np.zeros(3))
 
 
+def contact_scale(N0: np.ndarray, dN: np.ndarray, normal_force_min: float) -> float:
+    """Largest ``s ≥ 0`` with ``N0 + s dN ≥ normal_force_min`` on every wheel (NumPy):
+    ``min over dN_i < 0 of (N0_i − N_min)/(−dN_i)``, ``inf`` where no wheel is unloaded
+    by the change; negative where a wheel is below the limit already."""
+    N0, dN = np.asarray(N0, dtype=float), np.asarray(dN, dtype=float)
+    falling = dN < 0
+    if not np.any(falling):
+        return float("inf")
+    return float(np.min((N0[falling] - normal_force_min) / -dN[falling]))
+
+
 def feasible_torque_scale(
     p: PlatformParams,
     g: WheelGeometry,
@@ -110,7 +121,7 @@ def feasible_torque_scale(
     dN = G_tau @ tau
     k = 1.0 - margin
     mu_r = p.friction_coefficient * p.wheel_radius
-    s = 1.0
+    s = contact_scale(N0, dN, p.normal_force_min)  # N0 + s dN ≥ N_min
     a = np.abs(tau)
     for i in range(3):
         if a[i] > 0:
@@ -118,8 +129,6 @@ def feasible_torque_scale(
         coef = a[i] - k * mu_r * dN[i]  # s coef ≤ k μ r N0_i
         if coef > 0:
             s = min(s, k * mu_r * N0[i] / coef)
-        if dN[i] < 0:  # N0 + s dN ≥ N_min
-            s = min(s, (N0[i] - p.normal_force_min) / -dN[i])
     return float(max(0.0, min(1.0, s)))
 
 

@@ -32,7 +32,7 @@ import numpy as np
 
 from atlas_mpc import _backend as B
 from atlas_mpc.config import GantryParams, PlatformParams
-from atlas_mpc.platform.contact import normal_force_map
+from atlas_mpc.platform.contact import contact_scale, normal_force_map
 from atlas_mpc.platform.kinematics import WheelGeometry
 
 
@@ -68,13 +68,10 @@ def contact_limited_acceleration(
     x, y, z) that keeps every wheel at ``N ≥ normal_force_min`` with zero torque."""
     N0, _, G_acc = normal_force_map(p, g)
     n_min = p.normal_force_min if normal_force_min is None else normal_force_min
-    out = np.full((2, 3), np.inf)
+    out = np.empty((2, 3))
     for j in range(3):
         for r, sgn in enumerate((1.0, -1.0)):
-            slope = sgn * G_acc[:, j]  # dN/d|a| in this direction
-            with np.errstate(divide="ignore"):
-                lim = np.where(slope < 0, (N0 - n_min) / -slope, np.inf)
-            out[r, j] = float(np.min(lim))
+            out[r, j] = contact_scale(N0, sgn * G_acc[:, j], n_min)  # dN per unit |a|
     return out
 
 
@@ -90,12 +87,16 @@ def braking_acceleration(
     """
     a = gantry.braking_fraction * gantry.acceleration_max_G
     N0, _, G_acc = normal_force_map(platform, geometry)
-    s = 1.0
-    for signs in np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).T.reshape(-1, 3):
-        dN = G_acc @ (signs * a)
-        for i in range(3):
-            if dN[i] < 0:
-                s = min(s, (N0[i] - platform.normal_force_min) / -dN[i])
+    corners = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).T.reshape(-1, 3)
+    s = min(
+        [
+            1.0,
+            *(
+                contact_scale(N0, G_acc @ (signs * a), platform.normal_force_min)
+                for signs in corners
+            ),
+        ]
+    )
     return max(0.0, s) * a
 
 
