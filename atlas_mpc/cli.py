@@ -213,11 +213,12 @@ def _float_list(text: str) -> tuple[float, ...]:
 
 def _cmd_omct(args: argparse.Namespace) -> int:
     from atlas_mpc.config import load_config
+    from atlas_mpc.controllers import CONTROLLERS
     from atlas_mpc.jobs import omct
     from atlas_mpc.omct import DEFAULT_FREQUENCIES, ROWS, OmctSettings
 
     settings = OmctSettings(
-        controllers=tuple(args.controller or ("mpc", "lqr", "washout")),
+        controllers=tuple(args.controller or CONTROLLERS),
         rows=tuple(r.strip() for r in args.rows.split(",") if r.strip())
         if args.rows
         else tuple(ROWS),
@@ -246,6 +247,10 @@ def _cmd_defaults(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``atlas-mpc`` argument parser."""
+    from atlas_mpc.config import Preview
+    from atlas_mpc.controllers import CONTROLLERS
+
+    PREVIEWS = [p.value for p in Preview]
     parser = argparse.ArgumentParser(
         prog="atlas-mpc", description="Model-predictive motion cueing for the Atlas sphere."
     )
@@ -263,7 +268,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--controller",
         action="append",
-        choices=["mpc", "lqr", "washout"],
+        choices=CONTROLLERS,
         help="controller to test (repeat for several; default: all three)",
     )
     p.add_argument(
@@ -279,7 +284,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", metavar="FILE", help="TOML configuration file")
     p.add_argument(
         "--preview",
-        choices=["hold", "oracle", "decay"],
+        choices=PREVIEWS,
         default="hold",
         help="MPC preview (default hold: as in real time)",
     )
@@ -305,11 +310,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="axes of the profile file (frd: y and z negated on reading)",
     )
     p.add_argument("--config", metavar="FILE", help="TOML configuration file")
-    p.add_argument("--controller", choices=["mpc", "lqr", "washout"], default="mpc")
+    p.add_argument("--controller", choices=CONTROLLERS, default="mpc")
     p.add_argument("--solver", help="solver preset: rti (default) or ipopt")
     p.add_argument(
         "--preview",
-        choices=["oracle", "hold", "decay"],
+        choices=PREVIEWS,
         help="reference preview over the horizon (default from the configuration)",
     )
     p.add_argument(

@@ -110,9 +110,5 @@ class OutputError(AtlasMpcError, OSError):
 
 
 class ResamplingWarning(UserWarning):
-    """Resampling a profile onto the control grid removed content above the perception
-    thresholds (it was filtered out, not aliased)."""
-
-
-class SafetyWarning(UserWarning):
-    """A run went on safely but not as planned (e.g. solver trouble handled by fallback)."""
+    """Resampling a profile onto the control grid removed content larger than the
+    normalisers of the score E (it was filtered out, not aliased)."""

@@ -11,13 +11,12 @@ from pathlib import Path
 import numpy as np
 
 from atlas_mpc.config import Config
+from atlas_mpc.controllers import CONTROLLERS, check_controllers
 from atlas_mpc.errors import AtlasMpcError, ResamplingWarning
 from atlas_mpc.metrics import RunMetrics, run_metrics
 from atlas_mpc.profiles import Frame, Profile, default_profile_path, load_profile
 from atlas_mpc.runs import check_run_dir, read_run, write_run
 from atlas_mpc.simulation import SimulationResult, ideal_run, simulate
-
-CONTROLLERS = ("mpc", "lqr", "washout")
 
 
 @dataclass(frozen=True)
@@ -87,18 +86,11 @@ def cue(
     (with ``force``) hold an earlier run and nothing else.
     """
     config = config or Config()
-    if controller not in CONTROLLERS:
-        raise AtlasMpcError(
-            f"unknown controller {controller!r}; available: {', '.join(CONTROLLERS)}"
-        )
+    check_controllers([controller])
     if out_dir is not None:
         check_run_dir(out_dir, force=force)
     raw, profile = load_reference(profile_path, frame, config)
-    if controller == "washout":
-        result = washout_run(config, profile)
-    else:
-        ctrl = make_controller(controller, config, profile)
-        result = simulate(config, profile, ctrl, progress=progress)
+    result = closed_loop(config, profile, controller, progress=progress)
     metrics = run_metrics(result, config)
     out = None
     if out_dir is not None:
@@ -112,6 +104,20 @@ def cue(
             force=force,
         )
     return CueRun(result=result, metrics=metrics, profile=profile, config=config, out_dir=out)
+
+
+def closed_loop(
+    config: Config,
+    profile: Profile,
+    controller: str,
+    progress: Callable[[int, int], None] | None = None,
+) -> SimulationResult:
+    """Controller ``controller`` on the plant over ``profile`` (on the control grid); the
+    washout runs on the ideal platform."""
+    if controller == "washout":
+        return washout_run(config, profile)
+    ctrl = make_controller(controller, config, profile)
+    return simulate(config, profile, ctrl, progress=progress)
 
 
 def washout_run(config: Config, profile: Profile) -> SimulationResult:
@@ -223,9 +229,6 @@ def compare(
     output is assembled in a hidden sibling and appears only when complete. An
     interruption (Ctrl-C, SIGTERM) stops the workers and leaves nothing behind.
     """
-    import concurrent.futures as cf
-    import multiprocessing as mp
-
     from atlas_mpc.outputs import dumps_json, staged_dir
     from atlas_mpc.report.html import build_report
 
@@ -234,9 +237,7 @@ def compare(
         raise AtlasMpcError("compare needs at least one profile")
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise AtlasMpcError(f"workers must be a positive integer (got {workers!r})")
-    bad = [c for c in controllers if c not in CONTROLLERS]
-    if bad:
-        raise AtlasMpcError(f"unknown controller {bad[0]!r}; available: {', '.join(CONTROLLERS)}")
+    check_controllers(controllers)
     stems: dict[str, str] = {}
     for p in profiles:  # validate every input before any work starts
         load_reference(p, frame, config)
@@ -248,39 +249,50 @@ def compare(
             )
         stems[stem] = str(p)
     profiles = list(dict.fromkeys(str(p) for p in profiles))
-    results: dict[str, dict] = {}
     with staged_dir(out_dir, force=force, is_previous=is_comparison_dir, kind="comparison") as tmp:
         tasks = [(p, frame, config, controllers, str(tmp)) for p in profiles]
-        done = 0
-        if workers > 1 and len(tasks) > 1:
-            ex = cf.ProcessPoolExecutor(
-                max_workers=min(workers, len(tasks)),
-                mp_context=mp.get_context("spawn"),
-                initializer=_worker_init,
-            )
-            try:
-                for stem, res in ex.map(_compare_one, tasks):
-                    results[stem] = res
-                    done += 1
-                    if progress:
-                        progress(done, len(tasks))
-            except BaseException:
-                _stop_pool(ex)
-                raise
-            ex.shutdown(wait=True)
-        else:
-            for t in tasks:
-                stem, res = _compare_one(t)
-                results[stem] = res
-                done += 1
-                if progress:
-                    progress(done, len(tasks))
+        results = dict(_run_tasks(_compare_one, tasks, workers, progress))
         metrics = {
             stem: {c: m.to_dict() for c, (_, m) in res.items()} for stem, res in results.items()
         }
         (tmp / "metrics.json").write_text(dumps_json(metrics), encoding="utf-8")
         (tmp / "report.html").write_text(build_report(results, config), encoding="utf-8")
     return Path(out_dir)
+
+
+def _run_tasks(fn, tasks: list, workers: int, progress=None, order=None) -> list:
+    """``fn(task)`` for every task, in spawned worker processes when ``workers > 1``
+    (submitted in ``order``, e.g. slowest first), results in task order. An interruption
+    (Ctrl-C, SIGTERM) stops the workers at once; they also die with this process."""
+    import concurrent.futures as cf
+    import multiprocessing as mp
+
+    order = range(len(tasks)) if order is None else order
+    out: dict[int, object] = {}
+
+    def finished(i: int, value: object) -> None:
+        out[i] = value
+        if progress:
+            progress(len(out), len(tasks))
+
+    if workers > 1 and len(tasks) > 1:
+        ex = cf.ProcessPoolExecutor(
+            max_workers=min(workers, len(tasks)),
+            mp_context=mp.get_context("spawn"),
+            initializer=_worker_init,
+        )
+        try:
+            futures = {ex.submit(fn, tasks[i]): i for i in order}
+            for fut in cf.as_completed(futures):
+                finished(futures[fut], fut.result())
+        except BaseException:
+            _stop_pool(ex)
+            raise
+        ex.shutdown(wait=True)
+    else:
+        for i in order:
+            finished(i, fn(tasks[i]))
+    return [out[i] for i in range(len(tasks))]
 
 
 def _stop_pool(ex) -> None:
@@ -307,10 +319,7 @@ def omct_point(
     from atlas_mpc.omct import measure_point, omct_profile
 
     prof = omct_profile(row, omega, config.mpc.dt)
-    if controller == "washout":
-        result = washout_run(config, prof)
-    else:
-        result = simulate(config, prof, make_controller(controller, config, prof))
+    result = closed_loop(config, prof, controller)
     metrics = run_metrics(result, config)
     if run_dir is not None:
         write_run(run_dir, result, config, prof, metrics, {"omct": {"row": row, "omega": omega}})
@@ -324,14 +333,10 @@ def _omct_task(args: tuple):
 def is_omct_dir(d: Path) -> bool:
     """``d`` holds an earlier ``omct`` output and nothing else."""
     from atlas_mpc.omct import ROW_GROUPS
+    from atlas_mpc.outputs import holds_only
 
-    try:
-        names = {p.name for p in d.iterdir()}
-    except OSError:
-        return False
     allowed = {"omct.csv", "omct.json", "report.html", "runs"}
-    allowed |= {f"omct_{g}.png" for g in ROW_GROUPS}
-    return "omct.json" in names and names <= allowed
+    return holds_only(d, "omct.json", allowed | {f"omct_{g}.png" for g in ROW_GROUPS})
 
 
 def omct(
@@ -348,9 +353,6 @@ def omct(
     ``report.html`` into ``out_dir`` (assembled aside and published when complete), and
     with ``settings.keep_runs`` each point's run at ``runs/<controller>/<row>/<omega>/``.
     Every controller runs as in real time (``settings.preview``, default ``hold``)."""
-    import concurrent.futures as cf
-    import multiprocessing as mp
-
     from atlas_mpc import __version__
     from atlas_mpc.omct import (
         AMPLITUDES,
@@ -381,29 +383,7 @@ def omct(
                     tasks.append((cfg, c, r, float(w), run_dir))
         # the slowest points (lowest frequencies, the MPC) first, for a steady pool
         order = sorted(range(len(tasks)), key=lambda i: (tasks[i][1] != "mpc", tasks[i][3]))
-        points: dict[int, object] = {}
-        if settings.workers > 1 and len(tasks) > 1:
-            ex = cf.ProcessPoolExecutor(
-                max_workers=min(settings.workers, len(tasks)),
-                mp_context=mp.get_context("spawn"),
-                initializer=_worker_init,
-            )
-            try:
-                futures = {ex.submit(_omct_task, tasks[i]): i for i in order}
-                for fut in cf.as_completed(futures):
-                    points[futures[fut]] = fut.result()
-                    if progress:
-                        progress(len(points), len(tasks))
-            except BaseException:
-                _stop_pool(ex)
-                raise
-            ex.shutdown(wait=True)
-        else:
-            for i in order:
-                points[i] = _omct_task(tasks[i])
-                if progress:
-                    progress(len(points), len(tasks))
-        pts = [points[i] for i in range(len(tasks))]
+        pts = _run_tasks(_omct_task, tasks, settings.workers, progress, order)
         write_table(tmp / "omct.csv", pts)
         meta = {
             "atlas_mpc_version": __version__,

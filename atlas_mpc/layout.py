@@ -75,15 +75,6 @@ class Layout:
         except KeyError:
             raise KeyError(f"no block {name!r} in layout {self.names}") from None
 
-    def indices(self, name: str) -> np.ndarray:
-        """Positions of block ``name`` as an integer array."""
-        s = self[name]
-        return np.arange(s.start, s.stop)
-
-    def size_of(self, name: str) -> int:
-        s = self[name]
-        return s.stop - s.start
-
     def pack(self, parts: Mapping[str, Any] | None = None, **kw: Any) -> np.ndarray:
         """One NumPy vector from named parts; missing blocks are zero."""
         values = {**(parts or {}), **kw}

@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 
 from atlas_mpc.config import GRAVITY, Preview
+from atlas_mpc.controllers import CONTROLLERS, check_controllers
 from atlas_mpc.errors import AtlasMpcError
 from atlas_mpc.profiles import Profile
 
@@ -75,8 +76,6 @@ SETTLE_PERIODS, SETTLE_MIN_S = 2, 8.0
 MEASURE_PERIODS, MEASURE_MIN_S = 2, 6.0
 
 UNITS = {"w": "rad/s", "f": "m/s²"}
-#: The controllers an OMCT can run (those of ``atlas-mpc cue``).
-OMCT_CONTROLLERS = ("mpc", "lqr", "washout")
 
 
 def gain_unit(row: str) -> str:
@@ -210,7 +209,7 @@ def measure_point(
 class OmctSettings:
     """What an OMCT run covers."""
 
-    controllers: tuple[str, ...] = ("mpc", "lqr", "washout")
+    controllers: tuple[str, ...] = CONTROLLERS
     rows: tuple[str, ...] = tuple(ROWS)
     frequencies: tuple[float, ...] = DEFAULT_FREQUENCIES
     preview: Preview = Preview.HOLD
@@ -220,11 +219,7 @@ class OmctSettings:
     def __post_init__(self) -> None:
         if not self.controllers:
             raise AtlasMpcError("omct needs at least one controller")
-        for c in self.controllers:
-            if c not in OMCT_CONTROLLERS:
-                raise AtlasMpcError(
-                    f"unknown controller {c!r}; available: {', '.join(OMCT_CONTROLLERS)}"
-                )
+        check_controllers(self.controllers)
         if not self.rows:
             raise AtlasMpcError("omct needs at least one row")
         for r in self.rows:

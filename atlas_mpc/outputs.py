@@ -75,6 +75,16 @@ def describe_contents(d: Path, limit: int = 4) -> str:
     return shown + (f" and {len(names) - limit} more" if len(names) > limit else "")
 
 
+def holds_only(d: Path, marker: str, allowed: set[str] | frozenset[str]) -> bool:
+    """``d`` contains ``marker`` and no entry outside ``allowed`` (an earlier output of a
+    kind whose files are known)."""
+    try:
+        names = set(os.listdir(d))
+    except OSError:
+        return False
+    return marker in names and names <= set(allowed)
+
+
 def check_output_dir(
     path: str | os.PathLike[str] | None,
     *,
@@ -250,20 +260,6 @@ def _chmod_tree(root: Path) -> None:
             os.chmod(os.path.join(dirpath, d), 0o755)
         for f in filenames:
             os.chmod(os.path.join(dirpath, f), 0o644)
-
-
-def write_text_atomic(path: Path, text: str) -> None:
-    """Write ``path`` through a temporary sibling and a rename."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.tmp-{os.getpid()}-")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
-            fh.write(text)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 # ---------------------------------------------------------------------------

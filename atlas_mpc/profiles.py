@@ -145,7 +145,7 @@ class Profile:
         data[:, angles] = np.unwrap(data[:, angles], axis=0)
         h_src = float(np.median(np.diff(self.t)))
         if h_src >= dt * (1 - 1e-9) or self.t.size < 4:
-            out = np.column_stack([np.interp(t, self.t, data[:, i]) for i in range(data.shape[1])])
+            out = _interp_columns(t, self.t, data)
             report = ResampleReport(dt=dt, source_step=h_src, cutoff_hz=None, removed_rms={})
         else:
             out, report = _anti_aliased(self.t, data, names, t, dt, h_src)
@@ -217,6 +217,11 @@ class ResampleReport:
         }
 
 
+def _interp_columns(t_new: np.ndarray, t: np.ndarray, data: np.ndarray) -> np.ndarray:
+    """Every column of ``data`` (sampled at ``t``) interpolated linearly at ``t_new``."""
+    return np.column_stack([np.interp(t_new, t, data[:, i]) for i in range(data.shape[1])])
+
+
 def _cumulative_integral(t: np.ndarray, x: np.ndarray, tau: np.ndarray) -> np.ndarray:
     """``∫_{t0}^{τ} x`` of the piecewise-linear signal through ``(t, x)`` (columns)."""
     seg = np.diff(t)
@@ -249,9 +254,9 @@ def _anti_aliased(
     sos = butter(ANTI_ALIAS_ORDER, cutoff, fs=1.0 / h, output="sos")
     padlen = min(3 * (2 * len(sos) + 1), n_fine - 1)
     low = sosfiltfilt(sos, fine, axis=0, padlen=padlen)
-    out = np.column_stack([np.interp(t, tf, low[:, i]) for i in range(data.shape[1])])
+    out = _interp_columns(t, tf, low)
     # what the grid loses: the file's own samples (interpolated) less the low-passed signal
-    samples = np.column_stack([np.interp(tf, t_src, data[:, i]) for i in range(data.shape[1])])
+    samples = _interp_columns(tf, t_src, data)
     removed = np.sqrt(np.mean((samples - low) ** 2, axis=0))
     report = ResampleReport(
         dt=dt,

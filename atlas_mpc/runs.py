@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -23,7 +22,7 @@ from atlas_mpc import __version__
 from atlas_mpc.config import Config
 from atlas_mpc.errors import AtlasMpcError
 from atlas_mpc.metrics import RunMetrics
-from atlas_mpc.outputs import check_output_dir, dumps_json, staged_dir
+from atlas_mpc.outputs import check_output_dir, dumps_json, holds_only, staged_dir
 from atlas_mpc.profiles import Profile
 from atlas_mpc.simulation import SimulationResult
 
@@ -103,11 +102,7 @@ RUN_FILES = ("commands.csv", "trajectory.csv", "run.json")
 
 def is_run_dir(d: Path) -> bool:
     """``d`` holds an earlier run's files and nothing else."""
-    try:
-        names = set(os.listdir(d))
-    except OSError:
-        return False
-    return "run.json" in names and names <= set(RUN_FILES)
+    return holds_only(d, "run.json", set(RUN_FILES))
 
 
 def check_run_dir(out_dir: str | Path, *, force: bool = False) -> Path:

@@ -325,9 +325,10 @@ def ideal_run(
     m = plant.model
     p = plant.params
     n = profile.t.size
-    gp, gv, ga = (np.zeros((n, 3)),) * 3 if gantry is None else gantry
-    if plant.gantry is None:
-        gp, gv, ga = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3))
+    if gantry is None or plant.gantry is None:  # copied below, so one zero array serves
+        gp = gv = ga = np.zeros((n, 3))
+    else:
+        gp, gv, ga = gantry
     tau = np.zeros((n, 3))
     normal, f_B, ws = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3))
     for k in range(n):

@@ -1,9 +1,24 @@
-"""Controllers: each maps the platform's state at step k to a wheel-torque command.
+"""Controllers: each maps the measured platform state at step k to wheel-torque and
+gantry-acceleration commands.
 
-Common interface (:class:`Controller`): ``reset(x_plant)`` before a run, then
-``step(k, q, omega_B) -> ControlStep`` once per control period.
+Common interface (:class:`Controller`): ``reset(state)`` before a run, then
+``step(k, state) -> ControlStep`` once per control period, ``state`` a
+:class:`PlatformState`.
 """
 
-from atlas_mpc.controllers.base import Controller, ControlStep
+from atlas_mpc.controllers.base import Controller, ControlStep, PlatformState
 
-__all__ = ["ControlStep", "Controller"]
+#: The controllers a run can use: the MPC, the LQR baseline and the ideal washout.
+CONTROLLERS = ("mpc", "lqr", "washout")
+
+
+def check_controllers(names) -> None:
+    """Refuse any name not in :data:`CONTROLLERS` (an ``AtlasMpcError`` naming it)."""
+    from atlas_mpc.errors import AtlasMpcError
+
+    for name in names:
+        if name not in CONTROLLERS:
+            raise AtlasMpcError(f"unknown controller {name!r}; available: {', '.join(CONTROLLERS)}")
+
+
+__all__ = ["CONTROLLERS", "ControlStep", "Controller", "PlatformState", "check_controllers"]

@@ -126,7 +126,6 @@ class MpcController:
         self._x_v = stage.vestibular.steady_state(u_v)
         self._last: tuple[np.ndarray, np.ndarray] | None = None  # (x, c) of previous step
         self._tau_prev = np.zeros(3)
-        self._a_prev = np.zeros(3)
         self._w: np.ndarray | None = None
         self._lam_g: np.ndarray | None = None
         self._lam_w: np.ndarray | None = None
@@ -208,7 +207,7 @@ class MpcController:
                 status += " (over budget)"
             elif res.success:
                 status += " (non-finite solution)"
-        self._tau_prev, self._a_prev = safe.tau, safe.accel_G
+        self._tau_prev = safe.tau
         c = L.c.pack(tau=safe.tau, **({"a": safe.accel_G} if L.gantry else {}))
         self._last = (x0, c)
         return ControlStep(
