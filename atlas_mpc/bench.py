@@ -66,14 +66,14 @@ def run_preset(config: Config, preset: str, profile_path=BENCH_PROFILE, progress
 
     name = "ipopt" if preset == DOMPC else preset
     cfg = dataclasses.replace(config, solver=dataclasses.replace(config.solver, name=name))
-    profile = load_profile(profile_path).resample(cfg.mpc.dt)
+    profile = load_profile(profile_path).resample(cfg.mpc.control_period)
     t0 = time.perf_counter()
     if preset == DOMPC:
         from atlas_mpc.dompc import DoMpcSolver
         from atlas_mpc.ocp import build_problem
 
         problem = build_problem(cfg)
-        solver = DoMpcSolver(problem, cfg.solver, cfg.mpc.dt)
+        solver = DoMpcSolver(problem, cfg.solver, cfg.mpc.control_period)
         controller = MpcController(cfg, profile, problem=problem, solver=solver)
     else:
         controller = MpcController(cfg, profile)
@@ -139,7 +139,7 @@ def bench(
         },
         "profile": str(profile_path),
         "horizon_steps": config.mpc.horizon_steps,
-        "dt": config.mpc.dt,
+        "dt": config.mpc.control_period,
         "rows": rows,
     }
 

@@ -390,8 +390,10 @@ class MpcParams:
     # Defaults from the recorded 6-DOF sweep in reports/tuning (trial 27 of 40, NSGA-II over
     # the perception, washout and gantry weights at N = 50 on three hard car/aircraft
     # profiles; rule min-E), 4 significant digits; the torque weights from the 3-DOF sweep.
-    dt: float = 0.05  # shooting interval = control period [s]
-    horizon_steps: int = 50  # N (2.5 s)
+    control_period: float = 0.01  # the controller's, the plant's and the command files' step [s]
+    dt: float = 0.05  # longest shooting interval [s], a multiple of the control period
+    grid_growth: float = 2.0  # each shooting interval is this times the one before, up to dt
+    horizon_steps: int = 50  # N, the number of shooting intervals
     preview: Preview = Preview.ORACLE
     preview_decay_time: float = 0.3  # [s] time constant of the ``decay`` preview
     kinematics: str = "exact"
@@ -421,6 +423,12 @@ class MpcParams:
     def __post_init__(self) -> None:
         p = "mpc."
         object.__setattr__(self, "dt", _finite_positive(p + "dt", self.dt))
+        cp = _finite_positive(p + "control_period", self.control_period)
+        object.__setattr__(self, "control_period", cp)
+        growth = _finite_positive(p + "grid_growth", self.grid_growth)
+        if not 1.0 <= growth <= 10.0:
+            raise ConfigError("must lie between 1 and 10", field=p + "grid_growth", value=growth)
+        object.__setattr__(self, "grid_growth", growth)
         for name in ("horizon_steps", "rk4_substeps"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
@@ -430,6 +438,19 @@ class MpcParams:
                 f"shooting interval must lie between {MIN_DT:g} s and 0.5 s",
                 field=p + "dt",
                 value=self.dt,
+            )
+        if not MIN_DT <= cp <= self.dt:
+            raise ConfigError(
+                f"control period must lie between {MIN_DT:g} s and mpc.dt ({self.dt:g} s)",
+                field=p + "control_period",
+                value=cp,
+            )
+        ratio = self.dt / cp
+        if abs(ratio - round(ratio)) > 1e-6 * ratio:
+            raise ConfigError(
+                f"mpc.dt ({self.dt:g} s) must be a whole multiple of the control period",
+                field=p + "control_period",
+                value=cp,
             )
         if self.horizon_steps > MAX_HORIZON_STEPS:
             raise ConfigError(
@@ -487,9 +508,28 @@ class MpcParams:
             )
 
     @property
+    def interval_periods(self) -> tuple[int, ...]:
+        """The shooting grid as whole control periods per interval.
+
+        The first interval is one control period, the commands' own step; each later
+        one is ``grid_growth`` times the one before (rounded, at least as long), up to
+        ``dt``. With ``control_period == dt`` the grid is uniform.
+        """
+        n_max = round(self.dt / self.control_period)
+        out = [1]
+        for _ in range(self.horizon_steps - 1):
+            out.append(min(n_max, max(out[-1], round(out[-1] * self.grid_growth))))
+        return tuple(out)
+
+    @property
+    def intervals(self) -> tuple[float, ...]:
+        """Lengths of the shooting intervals [s] (:attr:`interval_periods`)."""
+        return tuple(n * self.control_period for n in self.interval_periods)
+
+    @property
     def horizon(self) -> float:
         """Prediction horizon [s]."""
-        return self.dt * self.horizon_steps
+        return self.control_period * sum(self.interval_periods)
 
 
 #: Solver presets: ``rti``, the real-time default (one Gauss–Newton QP per step on

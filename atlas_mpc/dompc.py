@@ -72,21 +72,37 @@ def stage_functions(problem: MpcProblem) -> dict[str, ca.Function]:
 
     R = ca.Function("R", [pr.w, pr.p], [pr.residual])
     G = ca.Function("G", [pr.w, pr.p], [pr.g])
-    k = 1
-    rows_r = np.nonzero(pr.residual_stage == k)[0]
-    rows_rN = np.nonzero(pr.residual_stage == N)[0]
-    dyn = pr.g_groups["dynamics"][pr.g_stage[pr.g_groups["dynamics"]] == k]
+    lengths, _ = interval_selection(pr)
+    sel = ca.SX.sym("sel", len(lengths))
+    gap = ca.SX.zeros(NX)
+    r1 = 0
+    for d, h in enumerate(lengths):  # one stage of each interval length, selected by sel
+        k = int(np.nonzero(pr.intervals == h)[0][-1])
+        rows_r = np.nonzero(pr.residual_stage == k)[0]
+        dyn = pr.g_groups["dynamics"][pr.g_stage[pr.g_groups["dynamics"]] == k]
+        gk = G(w_with(k), p_with(k))
+        gap += sel[d] * ca.substitute(gk[dyn.tolist()], x_next, ca.SX.zeros(NX))  # F(x, u)
+        r1 += sel[d] * R(w_with(k), p_with(k))[rows_r.tolist()]
+    k = 1  # path constraints: those of a generic stage (the same on every interval)
     h_rows = path_rows(pr, k)
     g1 = G(w_with(k), p_with(k))
-    gap = ca.substitute(g1[dyn.tolist()], x_next, ca.SX.zeros(NX))  # F(x, u) − 0
-    r1 = R(w_with(k), p_with(k))[rows_r.tolist()]
+    rows_rN = np.nonzero(pr.residual_stage == N)[0]
     rN = R(w_with(N), p_with(N))[rows_rN.tolist()]
     return {
-        "F": ca.Function("F", [x, u], [gap]),
-        "r": ca.Function("r", [x, u, y, wr], [r1]),
+        "F": ca.Function("F", [x, u, sel], [gap]),
+        "r": ca.Function("r", [x, u, y, wr, sel], [r1]),
         "r_N": ca.Function("r_N", [x, y, wr], [rN]),
         "h": ca.Function("h", [x, u, y, wr], [g1[h_rows.tolist()]]),
     }
+
+
+def interval_selection(problem: MpcProblem) -> tuple[np.ndarray, np.ndarray]:
+    """The distinct shooting-interval lengths [s] and, per stage ``0 … N``, the one-hot
+    row selecting its length (stage N takes the last interval's): do-mpc's model is
+    time-invariant, so a non-uniform grid enters as a time-varying selection."""
+    lengths = np.unique(problem.intervals)
+    idx = np.searchsorted(lengths, np.append(problem.intervals, problem.intervals[-1]))
+    return lengths, np.eye(lengths.size)[idx]
 
 
 def path_rows(problem: MpcProblem, k: int) -> np.ndarray:
@@ -112,7 +128,9 @@ class DoMpcSolver:
         u = model.set_variable("_u", "u", (NU, 1))
         model.set_variable("_tvp", "y_ref", (NY, 1))
         model.set_variable("_tvp", "w_ref", (3, 1))
-        model.set_rhs("x", fns["F"](x, u))
+        _, selection = interval_selection(pr)
+        sel = model.set_variable("_tvp", "sel", (selection.shape[1], 1))
+        model.set_rhs("x", fns["F"](x, u, sel))
         model.setup()
         mpc = do_mpc.controller.MPC(model)
         mpc.settings.n_horizon = N
@@ -128,9 +146,10 @@ class DoMpcSolver:
             "ipopt.tol": params.tol,
         }
         mx, mu = model.x["x"], model.u["u"]
-        my, mw = model.tvp["y_ref"], model.tvp["w_ref"]
+        my, mw, ms = model.tvp["y_ref"], model.tvp["w_ref"], model.tvp["sel"]
         mpc.set_objective(
-            lterm=ca.sumsqr(fns["r"](mx, mu, my, mw)), mterm=ca.sumsqr(fns["r_N"](mx, my, mw))
+            lterm=ca.sumsqr(fns["r"](mx, mu, my, mw, ms)),
+            mterm=ca.sumsqr(fns["r_N"](mx, my, mw)),
         )
         mpc.set_rterm(u=0.0)
         k = 1
@@ -154,6 +173,7 @@ class DoMpcSolver:
             for j in range(N + 1):
                 template["_tvp", j, "y_ref"] = Y[j]
                 template["_tvp", j, "w_ref"] = W[j]
+                template["_tvp", j, "sel"] = selection[j]
             return template
 
         mpc.set_tvp_fun(tvp_fun)

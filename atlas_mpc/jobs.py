@@ -49,7 +49,7 @@ def load_reference(
     """The profile as read and resampled to the control period (at least one horizon)."""
     path = Path(profile_path) if profile_path is not None else default_profile_path()
     raw = load_profile(path, frame, min_duration=config.mpc.horizon)
-    grid = raw.resample(config.mpc.dt)
+    grid = raw.resample(config.mpc.control_period)
     for line in grid.resampling.warnings:
         warnings.warn(line, ResamplingWarning, stacklevel=2)
     return raw, grid
@@ -158,7 +158,8 @@ def replay(run_dir: str | Path) -> tuple[SimulationResult, dict]:
         omega_ref=np.column_stack([files.trajectory[f"ref_w{a}"] for a in "xyz"]),
     )
     dt = float(files.run["dt"])
-    cfg = dataclasses.replace(config, mpc=dataclasses.replace(config.mpc, dt=dt))
+    mpc = dataclasses.replace(config.mpc, control_period=dt, dt=max(dt, config.mpc.dt))
+    cfg = dataclasses.replace(config, mpc=mpc)
     return simulate(cfg, profile, None, commands=files.commands[:, 1:]), files.trajectory
 
 
@@ -318,7 +319,7 @@ def omct_point(
     its run directory is written too."""
     from atlas_mpc.omct import measure_point, omct_profile
 
-    prof = omct_profile(row, omega, config.mpc.dt)
+    prof = omct_profile(row, omega, config.mpc.control_period)
     result = closed_loop(config, prof, controller)
     metrics = run_metrics(result, config)
     if run_dir is not None:
@@ -371,7 +372,7 @@ def omct(
 
     cfg = dataclasses.replace(config, mpc=dataclasses.replace(config.mpc, preview=settings.preview))
     for w in settings.frequencies:  # a too-fast frequency is refused before any work
-        omct_profile(settings.rows[0], w, cfg.mpc.dt)
+        omct_profile(settings.rows[0], w, cfg.mpc.control_period)
     with staged_dir(out_dir, force=force, is_previous=is_omct_dir, kind="OMCT result") as tmp:
         tasks = []
         for c in settings.controllers:

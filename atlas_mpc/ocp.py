@@ -50,6 +50,7 @@ Parameters ``p = [x̂_0 (nx), ŷref (6 × (N+1)), ω_ref (3 × (N+1)), √weight
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -70,6 +71,12 @@ from atlas_mpc.platform.gantry import (
 from atlas_mpc.rotations import quat_normalize, quat_to_rotation
 
 NY = 6  # perceived outputs: f̂ (3), ω̂ (3)
+#: Longest RK4 step of the sphere's dynamics [s] (``mpc.rk4_substeps`` per this length).
+RK4_MAX_STEP = 0.05
+#: The cost weights are per this much of the horizon [s]: the stage cost of an
+#: interval of length h is weighted by h / COST_INTERVAL (a Riemann sum of the cost
+#: integral), so that the weights tuned on the 0.05 s uniform grid keep their meaning.
+COST_INTERVAL = 0.05
 
 
 @dataclass(frozen=True, eq=False)
@@ -97,12 +104,16 @@ class StageModel:
     layouts: OcpLayouts
 
 
-def build_stage_model(config: Config, *, linearised_about_rest: bool = False) -> StageModel:
-    """Build the stage functions from the platform model of :mod:`atlas_mpc.platform`
-    and, when enabled, the gantry's double integrator (:mod:`atlas_mpc.platform.gantry`)."""
+def build_stage_model(
+    config: Config, dt: float | None = None, *, linearised_about_rest: bool = False
+) -> StageModel:
+    """Build the functions of one stage of length ``dt`` [s] (default: the control
+    period) from the platform model of :mod:`atlas_mpc.platform` and, when enabled, the
+    gantry's double integrator (:mod:`atlas_mpc.platform.gantry`)."""
     mpc = config.mpc
+    dt = mpc.control_period if dt is None else float(dt)
     platform = AtlasPlatform(config.platform, mpc.kinematics)
-    vest = VestibularModel.build(config.perception, mpc.dt)
+    vest = VestibularModel.build(config.perception, dt)
     L = ocp_layouts(config.gantry.enabled, vest.n_states)
     x = ca.SX.sym("x", L.nx)
     c = ca.SX.sym("c", L.c.size)
@@ -114,9 +125,11 @@ def build_stage_model(config: Config, *, linearised_about_rest: bool = False) ->
     def f_sphere(s: Any) -> Any:
         return platform.state_derivative(s, tau)
 
-    h = mpc.dt / mpc.rk4_substeps
+    # intervals longer than RK4_MAX_STEP get proportionally more substeps
+    n_sub = mpc.rk4_substeps * max(1, math.ceil(dt / RK4_MAX_STEP - 1e-9))
+    h = dt / n_sub
     s = ca.vertcat(q, w)
-    for _ in range(mpc.rk4_substeps):
+    for _ in range(n_sub):
         k1 = f_sphere(s)
         k2 = f_sphere(s + h / 2 * k1)
         k3 = f_sphere(s + h / 2 * k2)
@@ -131,7 +144,7 @@ def build_stage_model(config: Config, *, linearised_about_rest: bool = False) ->
         "tau_prev": tau,
     }
     if L.gantry:
-        nxt["p"], nxt["v"] = double_integrator_step(X["p"], X["v"], a_c, mpc.dt)
+        nxt["p"], nxt["v"] = double_integrator_step(X["p"], X["v"], a_c, dt)
         nxt["a_prev"] = a_c
     x_next = L.x.concat(nxt)
     y = Bk.mtimes(vest.C, X["x_v"]) + Bk.mtimes(vest.D, u_v)
@@ -141,7 +154,7 @@ def build_stage_model(config: Config, *, linearised_about_rest: bool = False) ->
     if linearised_about_rest:
         F, Y, U = (_linearise(fn, L) for fn in (F, Y, U))
     return StageModel(
-        F=F, Y=Y, vestibular_input=U, vestibular=vest, platform=platform, dt=mpc.dt, layouts=L
+        F=F, Y=Y, vestibular_input=U, vestibular=vest, platform=platform, dt=dt, layouts=L
     )
 
 
@@ -240,6 +253,20 @@ class MpcProblem:
     sqrt_weights: np.ndarray = field(default_factory=lambda: np.zeros(len(WEIGHT_NAMES)))
     g_stage: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
     residual_stage: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+    intervals: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    interval_periods: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+    stages: tuple[StageModel, ...] = ()
+
+    def __post_init__(self) -> None:
+        # warm-start shift by one control period on a possibly non-uniform grid: node j
+        # moves to time T_j + Δt, linearly interpolated between the old nodes; the input
+        # of interval j becomes the old input in force at that time
+        T = np.concatenate([[0], np.cumsum(self.interval_periods)])  # [control periods]
+        t_new = np.minimum(T + 1, T[-1])
+        i = np.clip(np.searchsorted(T, t_new, side="right") - 1, 0, len(T) - 2)
+        theta = (t_new - T[i]) / (T[i + 1] - T[i])
+        object.__setattr__(self, "_shift", (i, theta))
+        object.__setattr__(self, "node_periods", T)
 
     @property
     def layouts(self) -> OcpLayouts:
@@ -285,12 +312,23 @@ class MpcProblem:
         return w
 
     def shift(self, wopt: np.ndarray) -> np.ndarray:
-        """Warm start for the next step: every stage moved one forward, the last repeated."""
+        """Warm start for the next step, one control period later: each node's state
+        interpolated at its new time (the last repeated), each interval's input the one
+        in force at its new start. On a uniform grid of one control period per interval
+        this moves every stage one forward."""
         wopt = np.asarray(wopt, dtype=float).ravel()
+        i, theta = self._shift
+        xs = wopt[self.x_index]
         w = wopt.copy()
-        w[self.x_index[:-1]] = wopt[self.x_index[1:]]
-        w[self.u_index[:-1]] = wopt[self.u_index[1:]]
+        w[self.x_index] = (1 - theta)[:, None] * xs[i] + theta[:, None] * xs[i + 1]
+        w[self.u_index] = wopt[self.u_index[np.minimum(i[:-1], self.horizon_steps - 1)]]
         return w
+
+    def interval_at(self, periods: int) -> int:
+        """The shooting interval in force ``periods`` control periods after the plan's
+        start (the last one beyond the horizon)."""
+        T = self.node_periods
+        return int(min(np.searchsorted(T, periods, side="right") - 1, self.horizon_steps - 1))
 
 
 def build_problem(
@@ -308,7 +346,12 @@ def build_problem(
         Replace the stage model by its linearisation about upright rest.
     """
     mpc, plat, gan = config.mpc, config.platform, config.gantry
-    stage = build_stage_model(config, linearised_about_rest=linearised_about_rest)
+    intervals = mpc.intervals
+    models = {
+        h: build_stage_model(config, h, linearised_about_rest=linearised_about_rest)
+        for h in sorted(set(intervals))
+    }
+    stage = models[intervals[0]]  # the first interval is one control period
     L = stage.layouts
     nx, nu = L.nx, L.nu
     N = mpc.horizon_steps
@@ -415,6 +458,8 @@ def build_problem(
         stage_k = k
         xk = X[k] * ca.DM(x_scale)  # physical units
         XK = L.x.unpack(xk)
+        h = intervals[min(k, N - 1)]  # node N is weighted like the last interval
+        cw = math.sqrt(h / COST_INTERVAL)  # residual factor: the cost is Σ (h/COST_INTERVAL) ℓ
         if k < N:
             u_index[k] = add_var(U[k], u_lo, u_hi)
             UK = L.u.unpack(U[k])
@@ -423,7 +468,7 @@ def build_problem(
             slack = UK["slack"]
             ctrl = L.c.concat({"tau": tau, **({"a": a_c} if L.gantry else {})})
             x_index[k + 1] = add_var(X[k + 1], x_lo, x_hi)
-            x_next = stage.F(xk, ctrl)
+            x_next = models[h].F(xk, ctrl)
             add_con(x_next / ca.DM(x_scale) - X[k + 1], 0.0, 0.0, "dynamics")
         else:
             tau = ca.DM.zeros(3)
@@ -432,20 +477,20 @@ def build_problem(
             slack = None
         # stage cost: weighted least squares, cost = Σ r² (r kept for Gauss–Newton)
         e = stage.Y(xk, ctrl) - p_y[:, k]
-        add_res(sw["weight_specific_force"] * e[0:3])
-        add_res(sw["weight_angular_velocity"] * e[3:6])
-        add_res(sw["weight_rate_tracking"] * (XK["omega"] - p_w[:, k]))
+        add_res(cw * sw["weight_specific_force"] * e[0:3])
+        add_res(cw * sw["weight_angular_velocity"] * e[3:6])
+        add_res(cw * sw["weight_rate_tracking"] * (XK["omega"] - p_w[:, k]))
         if L.gantry:
-            add_res(sw["weight_gantry_position"] * XK["p"])
-            add_res(sw["weight_gantry_velocity"] * XK["v"])
+            add_res(cw * sw["weight_gantry_position"] * XK["p"])
+            add_res(cw * sw["weight_gantry_velocity"] * XK["v"])
         if k < N:
-            add_res(sw["weight_torque"] * tau)
-            add_res(sw["weight_torque_rate"] * (tau - XK["tau_prev"]) / mpc.dt)
+            add_res(cw * sw["weight_torque"] * tau)
+            add_res(cw * sw["weight_torque_rate"] * (tau - XK["tau_prev"]) / h)
             if L.gantry:
-                add_res(sw["weight_gantry_acceleration"] * a_c)
-                add_res(sw["weight_gantry_jerk"] * (a_c - XK["a_prev"]) / mpc.dt)
+                add_res(cw * sw["weight_gantry_acceleration"] * a_c)
+                add_res(cw * sw["weight_gantry_jerk"] * (a_c - XK["a_prev"]) / h)
             if constrained:
-                add_res(sw["weight_tilt_rate"] * slack)
+                add_res(cw * sw["weight_tilt_rate"] * slack)
         if k == 0:  # a path constraint of stage 0, after its gap constraint (fatrop layout)
             add_con(X[0] - p_x0, 0.0, 0.0, "initial")
         if not constrained:
@@ -511,4 +556,7 @@ def build_problem(
         sqrt_weights=np.sqrt([getattr(mpc, name) for name in WEIGHT_NAMES]),
         stage=stage,
         x_scale=x_scale,
+        intervals=np.asarray(intervals, dtype=float),
+        interval_periods=np.asarray(mpc.interval_periods, dtype=int),
+        stages=tuple(models[h] for h in intervals),
     )

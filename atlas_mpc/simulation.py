@@ -208,15 +208,20 @@ def simulate(
 ) -> SimulationResult:
     """Run ``controller`` in closed loop with the plant over ``profile``.
 
-    ``profile`` must be on the control grid (``profile.resample(config.mpc.dt)``).
+    ``profile`` must be on the control grid (``profile.resample(config.mpc.control_period)``).
     With ``commands`` (n, 3) torques or (n, 6) torques and gantry accelerations given,
     the controller is bypassed and the commands are replayed open loop (used to check
     a run's ``commands.csv``). ``initial_state`` (a :class:`PlatformState`, or
     ``[q, Ω_B]``) defaults to upright rest with the gantry centred.
     """
-    dt = config.mpc.dt
+    dt = config.mpc.control_period
     plant = Plant(config)
     n = profile.t.size
+    if n > 1 and not np.allclose(np.diff(profile.t), dt, rtol=1e-6, atol=1e-9):
+        raise ValueError(
+            f"{profile.path or 'profile'}: not sampled at the control period {dt:g} s "
+            "(resample it with profile.resample(config.mpc.control_period))"
+        )
     if initial_state is None:
         state = PlatformState()
     elif isinstance(initial_state, PlatformState):
@@ -359,7 +364,7 @@ def ideal_run(
         saturated=np.abs(tau) > p.torque_max * (1 + VIOLATION_TOL),
         status=["ideal"] * n,
         controller=controller,
-        dt=config.mpc.dt,
+        dt=config.mpc.control_period,
         settings=settings or {},
         gantry_p=np.array(gp, dtype=float),
         gantry_v=np.array(gv, dtype=float),

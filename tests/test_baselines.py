@@ -85,7 +85,7 @@ def test_lqr_recovers_from_attitude_error_on_linear_model():
 
 def test_lqr_recovers_on_the_nonlinear_plant():
     """On the plant, LQR tracking of a zero reference removes an initial attitude error."""
-    cfg = dataclasses.replace(Config(), mpc=MpcParams(horizon_steps=10))
+    cfg = dataclasses.replace(Config(), mpc=MpcParams(horizon_steps=10, control_period=0.05))
     prof = roll_step_profile(duration=6.0, rate=0.0)
     ctrl = LqrController(cfg, prof)
     import atlas_mpc.simulation as sim

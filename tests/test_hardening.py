@@ -313,8 +313,8 @@ def test_resampling_at_the_file_rate_changes_nothing():
 def test_vibration_warning_reaches_the_user_and_run_json(tmp_path, capsys):
     """`cue` on a profile with a vibration the grid cannot carry prints a one-line
     warning and records the resampling (cut-off, removed RMS) in run.json."""
-    t = np.arange(0.0, 4.0, 0.01)
-    f = np.column_stack([2 * np.sin(2 * np.pi * 20 * t), 0 * t, 9.80665 + 0 * t])
+    t = np.arange(0.0, 4.0, 0.002)  # 60 Hz: above the 100 Hz control grid's 50 Hz Nyquist
+    f = np.column_stack([2 * np.sin(2 * np.pi * 60 * t), 0 * t, 9.80665 + 0 * t])
     p = tmp_path / "vib.csv"
     write_profile_csv(p, t, f, np.zeros_like(f), {"source": "test"}, check=False)
     out = tmp_path / "o"
@@ -322,7 +322,7 @@ def test_vibration_warning_reaches_the_user_and_run_json(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "warning" in err and "fx" in err and "Traceback" not in err
     rs = json.loads((out / "run.json").read_text())["resampling"]
-    assert rs["cutoff_hz"] == pytest.approx(8.0) and rs["removed_rms"]["fx"] > 1.0
+    assert rs["cutoff_hz"] == pytest.approx(40.0) and rs["removed_rms"]["fx"] > 1.0
 
 
 # ---------------------------------------------------------------------------

@@ -48,7 +48,9 @@ def linear_model(config: Config) -> tuple[np.ndarray, np.ndarray]:
 def lqr_gain(config: Config) -> tuple[np.ndarray, ct.StateSpace]:
     """Discrete LQR gain ``K`` (3×6), ``τ = −K x``, and the discrete model."""
     A, B = linear_model(config)
-    sysd = ct.sample_system(ct.ss(A, B, np.eye(6), np.zeros((6, 3))), config.mpc.dt, "zoh")
+    sysd = ct.sample_system(
+        ct.ss(A, B, np.eye(6), np.zeros((6, 3))), config.mpc.control_period, "zoh"
+    )
     lq = config.lqr
     Q = np.diag([1 / lq.attitude_error**2] * 3 + [1 / lq.rate_error**2] * 3)
     R = np.eye(3) / lq.torque**2
@@ -61,7 +63,9 @@ def gantry_gain(config: Config) -> np.ndarray:
     (double integrator, zero-order hold at the control period, Bryson weights)."""
     A = np.array([[0.0, 1.0], [0.0, 0.0]])
     B = np.array([[0.0], [1.0]])
-    sysd = ct.sample_system(ct.ss(A, B, np.eye(2), np.zeros((2, 1))), config.mpc.dt, "zoh")
+    sysd = ct.sample_system(
+        ct.ss(A, B, np.eye(2), np.zeros((2, 1))), config.mpc.control_period, "zoh"
+    )
     lq = config.lqr
     Q = np.diag([1 / lq.gantry_position_error**2, 1 / lq.gantry_velocity_error**2])
     K, _, _ = ct.dlqr(sysd, Q, np.array([[1 / lq.gantry_acceleration**2]]))

@@ -59,24 +59,29 @@ class ReferencePreview:
 
     def window(self, k: int) -> tuple[np.ndarray, np.ndarray]:
         """``(ŷ_ref (N+1, 6), ω_ref (N+1, 3))`` for the horizon starting at step ``k``."""
-        N = self.problem.horizon_steps
+        pr = self.problem
+        N = pr.horizon_steps
         n = self.u_ref.shape[0]
+        T = pr.node_periods  # node times [control periods]
         if self.preview is Preview.ORACLE:
-            idx = np.minimum(np.arange(k, k + N + 1), n - 1)
+            idx = np.minimum(k + T, n - 1)
             return self._y_ref[idx], self.u_ref[idx, 3:6]
-        vest = self.problem.stage.vestibular
         u_now = self.u_ref[min(k, n - 1)]
         if self.preview is Preview.DECAY:
             rest = self.u_ref[0]
-            fade = np.exp(-vest.dt * np.arange(N + 1) / self.decay_time)[:, None]
+            t_nodes = pr.stage.dt * T  # [s]
+            fade = np.exp(-t_nodes / self.decay_time)[:, None]
             u_seq = rest + (u_now - rest) * fade
         else:
             u_seq = np.tile(u_now, (N + 1, 1))
         x = self._x_ref[min(k, n - 1)]
         y = np.empty((N + 1, 6))
+        vest = pr.stage.vestibular  # C and D do not depend on the interval
         for j in range(N + 1):
             y[j] = vest.C @ x + vest.D @ u_seq[j]
-            x = vest.A @ x + vest.B @ u_seq[j]
+            if j < N:  # the reference held over interval j (its own exact discretisation)
+                vj = pr.stages[j].vestibular
+                x = vj.A @ x + vj.B @ u_seq[j]
         return y, u_seq[:, 3:6].copy()
 
 
@@ -88,7 +93,7 @@ class MpcController:
     config
         Whole configuration (platform, perception, mpc, solver).
     profile
-        Reference, resampled to ``config.mpc.dt``.
+        Reference, resampled to the control period ``config.mpc.control_period``.
     problem
         A problem built for ``config`` to reuse (built here when omitted).
     """
@@ -259,12 +264,13 @@ class MpcController:
             self._w = pr.shift(self._w)
         plan_ok = (
             self._plan is not None
-            and self._plan_age < self._plan[0].shape[0]
+            and self._plan_age < pr.node_periods[-1]
             and self._plan_age <= self.config.mpc.fallback_plan_steps
         )
         if plan_ok:
             taus, accels = self._plan
-            return self.safety.check(state, taus[self._plan_age], accels[self._plan_age])
+            j = pr.interval_at(self._plan_age)  # the plan's interval at this time
+            return self.safety.check(state, taus[j], accels[j])
         return self.safety.brake(state)
 
 

@@ -96,7 +96,7 @@ class SafetyCheck:
     config
         The whole configuration: the platform, the controller's margin
         (``mpc.constraint_margin``), the uncertainty ranges (``mpc.friction_uncertainty``,
-        ``mpc.mass_uncertainty``), the control period (``mpc.dt``) and the kinematics.
+        ``mpc.mass_uncertainty``), the control period (``mpc.control_period``) and the kinematics.
     """
 
     def __init__(self, config: Config) -> None:
@@ -106,7 +106,7 @@ class SafetyCheck:
         )
         self.model = AtlasPlatform(self.params, mpc.kinematics)
         self.margin = mpc.constraint_margin
-        self.dt = mpc.dt
+        self.dt = mpc.control_period
         self._K_exact = np.linalg.inv(self.model.geometry.jacobian("exact"))  # ω = K Ω_G
         self.wheel_speed_limit = (1.0 - self.margin) * self.params.wheel_speed_max
         self.gantry = config.gantry if config.gantry.enabled else None

@@ -98,7 +98,7 @@ class WashoutTrajectory:
 
 def washout_trajectory(config: Config, profile: Profile) -> WashoutTrajectory:
     """Run the classical washout over a profile on the control grid."""
-    p, dt = config.washout, config.mpc.dt
+    p, dt = config.washout, config.mpc.control_period
     thr = config.perception.tilt_rate_threshold
     n = profile.t.size
     w_hp = np.column_stack(
