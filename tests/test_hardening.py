@@ -474,11 +474,11 @@ def test_safety_check_predicts_the_plant_wheel_speed_and_stops_at_the_limit():
     tau = 150.0 * np.sign(w_target[0]) * np.array([1.0, 0, 0])
     safe = safety.check(PlatformState(q=q, omega_B=omega_B), tau)
     assert safe.limited and "wheel speed" in safe.reason
-    x = plant.step(np.r_[q, omega_B], plant.traction(safe.tau).tau, cfg.mpc.dt)
+    x = plant.step(np.r_[q, omega_B], plant.traction(safe.tau).tau, cfg.mpc.control_period)
     w_next = K @ (x[4:7])
     assert np.max(np.abs(w_next)) <= cfg.platform.wheel_speed_max
     lam = plant.model.forward_dynamics(q, omega_B, safe.tau)
-    predicted = K @ (omega_B + cfg.mpc.dt * lam)
+    predicted = K @ (omega_B + cfg.mpc.control_period * lam)
     np.testing.assert_allclose(predicted, w_next, rtol=WHEEL_SPEED_PREDICTION_TOL, atol=0.05)
 
 

@@ -80,7 +80,7 @@ def test_washout_on_the_ideal_platform_reproduces_its_transfer_function(row):
     OMCT's gain and phase equal those of its high-pass filter (discretised with zero-order
     hold at the control period, evaluated at e^{iω dt}) within 1 % and 1°."""
     cfg = Config()
-    dt = cfg.mpc.dt
+    dt = cfg.mpc.control_period
     sysd = ct.sample_system(ct.tf2ss(rotational_highpass(cfg.washout)), dt, method="zoh")
     for w in (0.251, 1.0, 3.981):
         pt = omct_point(cfg, "washout", row, w)

@@ -75,7 +75,7 @@ def test_rti_closed_loop_keeps_limits_and_tracks():
     for name in ("rti", "ipopt"):
         cfg = dataclasses.replace(fast_config(12), solver=SolverParams(name=name, compile=False))
         res = simulate(
-            cfg, prof.resample(cfg.mpc.dt), MpcController(cfg, prof.resample(cfg.mpc.dt))
+            cfg, prof.resample(cfg.mpc.control_period), MpcController(cfg, prof.resample(cfg.mpc.control_period))
         )
         m = run_metrics(res, cfg)
         assert m.violations == 0 and m.solver_failures == 0
@@ -89,7 +89,7 @@ def test_time_budget_uses_shifted_plan_and_counts():
     cfg = dataclasses.replace(
         fast_config(8), solver=SolverParams(name="rti", compile=False, time_budget_ms=1e-6)
     )
-    prof = roll_step_profile().resample(cfg.mpc.dt)
+    prof = roll_step_profile().resample(cfg.mpc.control_period)
     res = simulate(cfg, prof, MpcController(cfg, prof))
     m = run_metrics(res, cfg)
     assert m.over_budget == m.n_steps - 1
@@ -168,7 +168,7 @@ def test_dompc_implementation_matches_ipopt(gantry):
     )
     prof = roll_step_profile(duration=1.5)
     pr = build_problem(cfg)
-    ctrl = MpcController(cfg, prof, problem=pr, solver=DoMpcSolver(pr, cfg.solver, cfg.mpc.dt))
+    ctrl = MpcController(cfg, prof, problem=pr, solver=DoMpcSolver(pr, cfg.solver, cfg.mpc.control_period))
     res = simulate(cfg, prof, ctrl)
     ref = simulate(cfg, prof, MpcController(cfg, prof))
     m, m_ref = run_metrics(res, cfg), run_metrics(ref, cfg)
