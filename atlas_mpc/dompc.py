@@ -68,7 +68,8 @@ def stage_functions(problem: MpcProblem) -> dict[str, ca.Function]:
         W = ca.SX.zeros(3, N + 1)
         Y[:, k] = y
         W[:, k] = wr
-        return ca.vertcat(ca.SX.zeros(NX), ca.vec(Y), ca.vec(W), ca.DM(pr.sqrt_weights))
+        head = ca.vertcat(ca.SX.zeros(NX), ca.vec(Y), ca.vec(W), ca.DM(pr.sqrt_weights))
+        return ca.vertcat(head, ca.SX.zeros(pr.p.numel() - head.numel()))  # a_start unused
 
     R = ca.Function("R", [pr.w, pr.p], [pr.residual])
     G = ca.Function("G", [pr.w, pr.p], [pr.g])

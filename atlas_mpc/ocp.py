@@ -45,7 +45,9 @@ w_j‖(a_k − a_prev,k)/dt‖² + w_s‖s_k‖²`` over k = 0 … N (input term
 ``w_r`` term is a washout on the raw rate error, ``w_p``, ``w_v`` the gantry's washout
 toward the centre, ``w_j`` its jerk.
 
-Parameters ``p = [x̂_0 (nx), ŷref (6 × (N+1)), ω_ref (3 × (N+1)), √weights]``.
+Parameters ``p = [x̂_0 (nx), ŷref (6 × (N+1)), ω_ref (3 × (N+1)), √weights]`` and, with
+the gantry, ``a_start`` (3): the measured (lagged) gantry acceleration, where the first
+interval's servo transition starts (``a_prev`` is the last command, for the jerk).
 """
 
 from __future__ import annotations
@@ -277,16 +279,28 @@ class MpcProblem:
         return int(self.p.numel())
 
     def pack_parameters(
-        self, x0: np.ndarray, y_ref: np.ndarray, omega_ref: np.ndarray
+        self,
+        x0: np.ndarray,
+        y_ref: np.ndarray,
+        omega_ref: np.ndarray,
+        a_start: np.ndarray | None = None,
     ) -> np.ndarray:
         """Parameter vector from the current state (physical units) and the reference
-        window: ``y_ref`` (N+1, 6) perceived, ``omega_ref`` (N+1, 3) raw [rad/s]."""
+        window: ``y_ref`` (N+1, 6) perceived, ``omega_ref`` (N+1, 3) raw [rad/s]; with
+        the gantry ``a_start`` [m/s², G], its measured acceleration (default: the last
+        command ``a_prev`` of ``x0``)."""
+        L = self.layouts
+        x0 = np.asarray(x0, dtype=float)
+        extra = np.zeros(0)
+        if L.gantry:
+            extra = x0[L.x["a_prev"]] if a_start is None else np.asarray(a_start, float)
         return np.concatenate(
             [
-                np.asarray(x0, dtype=float) / self.x_scale,
+                x0 / self.x_scale,
                 np.asarray(y_ref, float).ravel(),
                 np.asarray(omega_ref, float).ravel(),
                 self.sqrt_weights,
+                extra,
             ]
         )
 
@@ -373,7 +387,10 @@ def build_problem(
     # √weights are parameters, not constants: the compiled code does not depend on them,
     # so a weight sweep reuses one compiled library
     p_sw = ca.SX.sym("sqrt_weights", len(WEIGHT_NAMES))
-    p = ca.vertcat(p_x0, ca.vec(p_y), ca.vec(p_w), p_sw)
+    # the gantry's actual (lagged) acceleration at the start of the first interval [m/s²]:
+    # the start of that interval's servo transition, while a_prev is the last command
+    p_a0 = ca.SX.sym("a_start", 3 if L.gantry else 0)
+    p = ca.vertcat(p_x0, ca.vec(p_y), ca.vec(p_w), p_sw, p_a0)
     sw = {name: p_sw[i] for i, name in enumerate(WEIGHT_NAMES)}
 
     w_parts, lbw, ubw = [], [], []
@@ -502,9 +519,10 @@ def build_problem(
                 # the servo moves the centre acceleration from the previous command to
                 # this one during the period; N is affine in it, so the torque must meet
                 # the limits at both ends
+                a_start = p_a0 if k == 0 else XK["a_prev"]
                 normal = ca.horzcat(
                     normal + ca.mtimes(ca.DM(G_acc), a_c),
-                    normal + ca.mtimes(ca.DM(G_acc), XK["a_prev"]),
+                    normal + ca.mtimes(ca.DM(G_acc), a_start),
                 )
                 normal = ca.vec(normal)
                 tau2 = ca.vertcat(tau, tau)

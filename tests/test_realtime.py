@@ -75,7 +75,9 @@ def test_rti_closed_loop_keeps_limits_and_tracks():
     for name in ("rti", "ipopt"):
         cfg = dataclasses.replace(fast_config(12), solver=SolverParams(name=name, compile=False))
         res = simulate(
-            cfg, prof.resample(cfg.mpc.control_period), MpcController(cfg, prof.resample(cfg.mpc.control_period))
+            cfg,
+            prof.resample(cfg.mpc.control_period),
+            MpcController(cfg, prof.resample(cfg.mpc.control_period)),
         )
         m = run_metrics(res, cfg)
         assert m.violations == 0 and m.solver_failures == 0
@@ -168,7 +170,9 @@ def test_dompc_implementation_matches_ipopt(gantry):
     )
     prof = roll_step_profile(duration=1.5)
     pr = build_problem(cfg)
-    ctrl = MpcController(cfg, prof, problem=pr, solver=DoMpcSolver(pr, cfg.solver, cfg.mpc.control_period))
+    ctrl = MpcController(
+        cfg, prof, problem=pr, solver=DoMpcSolver(pr, cfg.solver, cfg.mpc.control_period)
+    )
     res = simulate(cfg, prof, ctrl)
     ref = simulate(cfg, prof, MpcController(cfg, prof))
     m, m_ref = run_metrics(res, cfg), run_metrics(ref, cfg)

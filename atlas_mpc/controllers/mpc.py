@@ -131,6 +131,7 @@ class MpcController:
         self._x_v = stage.vestibular.steady_state(u_v)
         self._last: tuple[np.ndarray, np.ndarray] | None = None  # (x, c) of previous step
         self._tau_prev = np.zeros(3)
+        self._a_cmd_prev = np.asarray(state.a_G, float).copy()
         self._w: np.ndarray | None = None
         self._lam_g: np.ndarray | None = None
         self._lam_w: np.ndarray | None = None
@@ -172,10 +173,10 @@ class MpcController:
             z, w = lag_augmented(
                 state.p_G, state.v_G, state.a_G, self.config.gantry.lag_time_constant
             )
-            # the acceleration the period starts from is the measured one (the servo
-            # lags the last command): the skid limits at the period's start and the jerk
-            # are taken from it, as the last check does
-            parts.update(p=z, v=w, a_prev=state.a_G)
+            # the jerk is the change of command (a_prev is the last one sent); the skid
+            # limits at the period's start take the measured acceleration (the servo
+            # lags the command), as the last check does: a parameter (step())
+            parts.update(p=z, v=w, a_prev=self._a_cmd_prev)
         return L.x.pack(parts)
 
     def step(self, k: int, state: PlatformState) -> ControlStep:
@@ -184,7 +185,7 @@ class MpcController:
         L = pr.layouts
         x0 = self.state_vector(state)
         y_ref, w_ref = self.preview.window(k)
-        p = pr.pack_parameters(x0, y_ref, w_ref)
+        p = pr.pack_parameters(x0, y_ref, w_ref, a_start=state.a_G)
         start_up = self._w is None and not self._started
         if self._w is None:
             w0 = pr.initial_guess(x0)
@@ -213,6 +214,7 @@ class MpcController:
             elif res.success:
                 status += " (non-finite solution)"
         self._tau_prev = safe.tau
+        self._a_cmd_prev = safe.accel_G
         c = L.c.pack(tau=safe.tau, **({"a": safe.accel_G} if L.gantry else {}))
         self._last = (x0, c)
         return ControlStep(
