@@ -390,10 +390,12 @@ class MpcParams:
     # Defaults from the recorded 6-DOF sweep in reports/tuning (trial 27 of 40, NSGA-II over
     # the perception, washout and gantry weights at N = 50 on three hard car/aircraft
     # profiles; rule min-E), 4 significant digits; the torque weights from the 3-DOF sweep.
+    # the time grid (docs/design.md §10): the controller steps every control period; the
+    # shooting intervals are 0.01, 0.02, 0.04, 0.08, 0.16 and then 0.2 s, 16 in all (2.51 s)
     control_period: float = 0.01  # the controller's, the plant's and the command files' step [s]
-    dt: float = 0.05  # longest shooting interval [s], a multiple of the control period
+    dt: float = 0.2  # longest shooting interval [s], a multiple of the control period
     grid_growth: float = 2.0  # each shooting interval is this times the one before, up to dt
-    horizon_steps: int = 50  # N, the number of shooting intervals
+    horizon_steps: int = 16  # N, the number of shooting intervals
     preview: Preview = Preview.ORACLE
     preview_decay_time: float = 0.3  # [s] time constant of the ``decay`` preview
     kinematics: str = "exact"
@@ -417,8 +419,8 @@ class MpcParams:
     friction_uncertainty: float = 0.2  # [-]
     mass_uncertainty: float = 0.2  # [-]
     # fallback (solver failed, late or non-finite): the last accepted plan is followed for
-    # at most this many steps, then the sphere is braked to rest within its limits
-    fallback_plan_steps: int = 10
+    # at most this many control periods (0.5 s), then the sphere is braked to rest
+    fallback_plan_steps: int = 50
 
     def __post_init__(self) -> None:
         p = "mpc."

@@ -12,7 +12,7 @@ from atlas_mpc.config import GantryParams, SimulationParams, SolverParams
 from atlas_mpc.controllers.mpc import MpcController
 from atlas_mpc.jobs import cue, replay
 from atlas_mpc.metrics import run_metrics
-from atlas_mpc.ocp import build_problem, rest_state
+from atlas_mpc.ocp import build_problem, build_stage_model, rest_state
 from atlas_mpc.platform.contact import feasible_torque_scale
 from atlas_mpc.profilegen.synthetic import car_braking
 from atlas_mpc.profiles import Profile
@@ -25,14 +25,17 @@ LQ_TOL = 1e-6
 REPLAY_TOL = 1e-9
 
 
+@pytest.mark.parametrize("graded", [False, True], ids=["uniform", "graded"])
 @pytest.mark.parametrize("gantry", [False, True], ids=["3dof", "6dof"])
-def test_unconstrained_linearised_mpc_equals_finite_horizon_lq(gantry):
+def test_unconstrained_linearised_mpc_equals_finite_horizon_lq(gantry, graded):
     """Without inequalities and on the model linearised about rest, the NLP's first
     command (torques and, with the gantry, accelerations) equals the finite-horizon LQ
     optimum, solved independently as a linear least-squares problem over the stacked
-    input sequence."""
+    input sequence; on the uniform grid and on a graded one (0.01, 0.02, 0.04 then
+    0.05 s intervals, stage costs weighted by h/0.05 s, rates over h)."""
+    grid = {"control_period": 0.01, "dt": 0.05} if graded else {}
     cfg = dataclasses.replace(
-        fast_config(8),
+        fast_config(8, **grid),
         solver=SolverParams(tol=1e-12, max_iter=50),
         gantry=GantryParams(enabled=gantry),
     )
@@ -55,31 +58,35 @@ def test_unconstrained_linearised_mpc_equals_finite_horizon_lq(gantry):
     y_ref += rng.normal(scale=0.05, size=y_ref.shape)
     w_ref = rng.normal(scale=0.02, size=(N + 1, 3))
     sq = {k: np.sqrt(getattr(mpc, k)) for k in dir(mpc) if k.startswith("weight_")}
+    models = {h: build_stage_model(cfg, h, linearised_about_rest=True) for h in mpc.intervals}
 
     def residual(U: np.ndarray) -> np.ndarray:
         x, r = x0.copy(), []
         for k in range(N + 1):
+            h = mpc.intervals[min(k, N - 1)]
+            cw = np.sqrt(h / 0.05)  # the cost is Σ (h/0.05 s) ℓ_k
             c = U[k] if k < N else np.zeros(nc)
             X, C = L.x.unpack(x), L.c.unpack(c)
             e = np.asarray(st.Y(x, c)).ravel() - y_ref[k]
-            r += [
+            rk = [
                 sq["weight_specific_force"] * e[:3],
                 sq["weight_angular_velocity"] * e[3:],
                 sq["weight_rate_tracking"] * (X["omega"] - w_ref[k]),
             ]
             if gantry:
-                r += [sq["weight_gantry_position"] * X["p"], sq["weight_gantry_velocity"] * X["v"]]
+                rk += [sq["weight_gantry_position"] * X["p"], sq["weight_gantry_velocity"] * X["v"]]
             if k < N:
-                r += [
+                rk += [
                     sq["weight_torque"] * C["tau"],
-                    sq["weight_torque_rate"] * (C["tau"] - X["tau_prev"]) / mpc.dt,
+                    sq["weight_torque_rate"] * (C["tau"] - X["tau_prev"]) / h,
                 ]
                 if gantry:
-                    r += [
+                    rk += [
                         sq["weight_gantry_acceleration"] * C["a"],
-                        sq["weight_gantry_jerk"] * (C["a"] - X["a_prev"]) / mpc.dt,
+                        sq["weight_gantry_jerk"] * (C["a"] - X["a_prev"]) / h,
                     ]
-                x = np.asarray(st.F(x, c)).ravel()
+                x = np.asarray(models[h].F(x, c)).ravel()
+            r += [cw * v for v in rk]
         return np.concatenate(r)
 
     r0 = residual(np.zeros((N, nc)))

@@ -1,0 +1,152 @@
+"""The time grid: control period apart from a non-uniform shooting grid (docs/design.md §10)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from helpers import fast_config
+
+from atlas_mpc.config import Config, MpcParams
+from atlas_mpc.controllers.mpc import MpcController, ReferencePreview
+from atlas_mpc.errors import ConfigError
+from atlas_mpc.ocp import build_problem, build_stage_model, rest_state
+from atlas_mpc.profiles import Profile
+from atlas_mpc.simulation import simulate
+
+#: Agreement of exact discretisations composed over sub-intervals (round-off only).
+COMPOSE_TOL = 1e-10
+
+
+def test_default_grid_is_graded_and_spans_the_horizon():
+    """The default grid starts with one 0.01 s control period, doubles up to 0.2 s and
+    spans at least 2.5 s."""
+    mpc = MpcParams()
+    assert mpc.control_period == 0.01
+    assert mpc.interval_periods == (1, 2, 4, 8, 16) + (20,) * 11
+    assert mpc.horizon == pytest.approx(2.51) and mpc.horizon >= 2.5
+
+
+def test_equal_control_period_and_interval_give_the_uniform_grid():
+    """With control_period = dt every interval is one control period (the seed's grid)."""
+    mpc = MpcParams(control_period=0.05, dt=0.05, horizon_steps=7)
+    assert mpc.intervals == (0.05,) * 7 and mpc.horizon == pytest.approx(0.35)
+
+
+@pytest.mark.parametrize(
+    "kw, field",
+    [
+        ({"control_period": 0.03, "dt": 0.05}, "mpc.control_period"),  # not a divisor
+        ({"control_period": 0.1, "dt": 0.05}, "mpc.control_period"),  # longer than dt
+        ({"control_period": 1e-4}, "mpc.control_period"),
+        ({"grid_growth": 0.5}, "mpc.grid_growth"),
+        ({"grid_growth": float("nan")}, "mpc.grid_growth"),
+    ],
+)
+def test_inconsistent_grids_are_refused(kw, field):
+    """A control period that does not divide dt, exceeds it or is below 1 ms, and a
+    shrinking or non-finite growth are ConfigErrors naming the key."""
+    with pytest.raises(ConfigError, match=field.replace(".", r"\.")):
+        MpcParams(**kw)
+
+
+def test_longer_intervals_compose_the_shorter_ones_exactly():
+    """The gantry's double integrator and the vestibular models are discretised exactly, so
+    one 0.04 s stage equals four 0.01 s stages with the same inputs held (the sphere's RK4
+    agrees to its truncation error; the vestibular input moves with the sphere, so its
+    models are compared with the input held)."""
+    cfg = dataclasses.replace(Config(), mpc=MpcParams(control_period=0.01, dt=0.04))
+    short, long = build_stage_model(cfg, 0.01), build_stage_model(cfg, 0.04)
+    L = short.layouts
+    x = rest_state(short)
+    x[L.x["omega"]] = [0.3, -0.2, 0.1]
+    x[L.x["v"]] = [0.2, 0.0, -0.1]
+    c = L.c.pack(tau=[20.0, -10.0, 5.0], a=[1.0, -0.5, 0.3])
+    xs = x.copy()
+    for _ in range(4):
+        xs = np.asarray(short.F(xs, c)).ravel()
+    xl = np.asarray(long.F(x, c)).ravel()
+    for name in ("p", "v"):
+        np.testing.assert_allclose(xl[L.x[name]], xs[L.x[name]], atol=COMPOSE_TOL)
+    np.testing.assert_allclose(xl[L.x["omega"]], xs[L.x["omega"]], atol=1e-6)
+    # the vestibular models with their input held: A_4h = A_h⁴, B_4h = Σ A_hⁱ B_h
+    vs, vl = short.vestibular, long.vestibular
+    powers = [np.linalg.matrix_power(vs.A, i) for i in range(5)]
+    np.testing.assert_allclose(vl.A, powers[4], atol=COMPOSE_TOL)
+    np.testing.assert_allclose(vl.B, sum(powers[i] @ vs.B for i in range(4)), atol=COMPOSE_TOL)
+
+
+def test_cost_is_a_riemann_sum_over_the_intervals():
+    """A constant perceived specific-force error δ at every node costs
+    w_f |δ|² (Σ h_k + h_{N−1}) / 0.05 s: each node weighted by its interval."""
+    cfg = fast_config(6, control_period=0.01, dt=0.04)
+    pr = build_problem(cfg)
+    x0 = rest_state(pr.stage)
+    L = pr.layouts
+    y0 = np.asarray(pr.stage.Y(x0, np.zeros(L.c.size))).ravel()
+    delta = np.array([0.3, -0.2, 0.1, 0.0, 0.0, 0.0])
+    N = pr.horizon_steps
+    p = pr.pack_parameters(x0, np.tile(y0 + delta, (N + 1, 1)), np.zeros((N + 1, 3)))
+    import casadi as ca
+
+    f = float(ca.Function("f", [pr.w, pr.p], [pr.f])(pr.initial_guess(x0), p))
+    h = np.asarray(cfg.mpc.intervals)
+    expected = cfg.mpc.weight_specific_force * delta @ delta * (h.sum() + h[-1]) / 0.05
+    assert f == pytest.approx(expected, rel=1e-9)
+
+
+def test_shift_moves_the_plan_one_control_period_on():
+    """On a graded grid the warm start holds, at every node, the previous plan at that
+    node's time one control period later: exact for a plan linear in time; each input is
+    the one in force at its interval's new start."""
+    cfg = fast_config(6, control_period=0.01, dt=0.04)  # intervals 1, 2, 4, 4, 4, 4
+    pr = build_problem(cfg)
+    T = pr.node_periods * 0.01  # node times [s]
+    nx = pr.layouts.nx
+    w = np.zeros(pr.w.numel())
+    slope = np.linspace(1.0, 2.0, nx)
+    w[pr.x_index] = T[:, None] * slope  # x(t) = t · slope
+    w[pr.u_index] = np.arange(pr.horizon_steps)[:, None] + 0.0  # u = interval number
+    s = pr.shift(w)
+    t_new = np.minimum(T + 0.01, T[-1])
+    np.testing.assert_allclose(s[pr.x_index], t_new[:, None] * slope, atol=1e-12)
+    # new starts 0.01, 0.02, 0.04, 0.08, 0.12, 0.16 s fall in intervals 1, 1, 2, 3, 4, 5
+    np.testing.assert_array_equal(s[pr.u_index][:, 0], [1, 1, 2, 3, 4, 5])
+    assert [pr.interval_at(n) for n in (0, 1, 2, 3, 6, 7, 99)] == [0, 1, 1, 2, 2, 3, 5]
+
+
+def test_oracle_preview_is_sampled_at_the_node_times():
+    """The oracle window holds the reference at t_k + Σ h_j, not at consecutive samples."""
+    cfg = fast_config(6, control_period=0.01, dt=0.04)
+    pr = build_problem(cfg)
+    n = 200
+    u = np.zeros((n, 6))
+    u[:, 2] = 9.80665
+    u[:, 3] = 0.001 * np.arange(n)  # ω_x ramps with the sample index
+    prev = ReferencePreview(pr, u, cfg.mpc.preview)
+    _, w_ref = prev.window(10)
+    np.testing.assert_allclose(w_ref[:, 0], 0.001 * (10 + pr.node_periods))
+
+
+def test_closed_loop_at_100_hz_keeps_limits_one_row_per_period():
+    """The default grid in closed loop: one command per 0.01 s period, no violation."""
+    cfg = dataclasses.replace(Config(), solver=dataclasses.replace(Config().solver, compile=False))
+    n = 151
+    t = np.arange(n) * 0.01
+    f = np.tile([0.0, 0.0, 9.80665], (n, 1))
+    f[t > 0.3, 1] = 2.0  # a lateral onset
+    prof = Profile(t=t, f_ref=f, omega_ref=np.zeros((n, 3)), path="onset.csv")
+    res = simulate(cfg, prof, MpcController(cfg, prof))
+    assert res.dt == 0.01 and res.t.size == n
+    assert not res.fallback.any() and not res.skidding.any() and not res.saturated.any()
+    assert np.max(np.abs(res.gantry_a_cmd[:, 1])) > 0.1  # the gantry renders the onset
+
+
+def test_a_profile_off_the_control_grid_is_refused():
+    """simulate refuses a profile sampled at another period, naming the period."""
+    cfg = Config()
+    t = np.arange(11) * 0.05
+    prof = Profile(t=t, f_ref=np.zeros((11, 3)), omega_ref=np.zeros((11, 3)), path="p.csv")
+    with pytest.raises(ValueError, match=r"control period 0\.01 s"):
+        simulate(cfg, prof, None, commands=np.zeros((11, 3)))
