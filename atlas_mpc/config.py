@@ -537,6 +537,9 @@ class MpcParams:
 #: Solver presets: ``rti``, the real-time default (one Gauss–Newton QP per step on
 #: hpipm, compiled QP data); ``ipopt``, the fully converged reference.
 SOLVERS = ("rti", "ipopt")
+#: QP solvers of the ``rti`` preset: ``daqp``, the condensed dense QP by an active-set
+#: method (atlas_mpc.condensing); ``hpipm``, the sparse OCP-structured interior point.
+QP_SOLVERS = ("daqp", "hpipm")
 
 
 @dataclass(frozen=True)
@@ -568,6 +571,11 @@ class SolverParams:
     report_cost : bool
         Evaluate the cost after each ``rti`` solve (``SolveResult.cost``; off by
         default: it costs one more function evaluation per step).
+    qp_solver : str
+        The ``rti`` QP solver, one of :data:`QP_SOLVERS`: ``daqp`` condenses the
+        states out and solves the dense QP in the inputs by DAQP's dual active set,
+        warm-started with the last multipliers; ``hpipm`` solves the sparse QP with
+        its OCP structure (interior point). ``max_iter`` bounds either.
     """
 
     name: str = "rti"
@@ -581,6 +589,7 @@ class SolverParams:
     regularisation: float = 1e-8
     report_cost: bool = False
     qp_tol: float = 1e-4
+    qp_solver: str = "daqp"
 
     def __post_init__(self) -> None:
         if self.name not in SOLVERS:
@@ -635,6 +644,12 @@ class SolverParams:
                 "must be a finite number >= 0", field="solver.regularisation", value=reg
             )
         object.__setattr__(self, "regularisation", float(reg))
+        if self.qp_solver not in QP_SOLVERS:
+            raise ConfigError(
+                f"unknown QP solver; one of {', '.join(QP_SOLVERS)}",
+                field="solver.qp_solver",
+                value=self.qp_solver,
+            )
         if not isinstance(self.report_cost, bool):
             raise ConfigError(
                 "must be true or false", field="solver.report_cost", value=self.report_cost

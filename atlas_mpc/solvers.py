@@ -194,16 +194,44 @@ class RtiSolver:
         self.params = params
         w, p, r, g = problem.w, problem.p, problem.residual, problem.g
         Jr = ca.jacobian(r, w)
-        H = 2 * ca.mtimes(Jr.T, Jr) + params.regularisation * ca.SX.eye(w.numel())
-        qp_data = ca.Function(
-            "atlas_mpc_qp_data",
-            [w, p],
-            [H, 2 * ca.mtimes(Jr.T, r), ca.jacobian(g, w), g, ca.sumsqr(r)],
-            ["w", "p"],
-            ["H", "q", "A", "g", "f"],
-        )
+        Ag = ca.jacobian(g, w)
+        self.dense = params.qp_solver == "daqp"
+        if self.dense:
+            # the condensed QP is built from the nonzeros of J_r and A (atlas_mpc.condensing)
+            from atlas_mpc.condensing import CondensedQp
+
+            qp_data = ca.Function(
+                "atlas_mpc_qp_nz",
+                [w, p],
+                [Jr.nz[:], r, Ag.nz[:], g, ca.sumsqr(r)],
+                ["w", "p"],
+                ["Jr", "r", "A", "g", "f"],
+            )
+            self._condensed = CondensedQp(
+                problem, Jr.sparsity(), Ag.sparsity(), params.regularisation, params.max_iter
+            )
+        else:
+            H = 2 * ca.mtimes(Jr.T, Jr) + params.regularisation * ca.SX.eye(w.numel())
+            qp_data = ca.Function(
+                "atlas_mpc_qp_data",
+                [w, p],
+                [H, 2 * ca.mtimes(Jr.T, r), Ag, g, ca.sumsqr(r)],
+                ["w", "p"],
+                ["H", "q", "A", "g", "f"],
+            )
         self._qp_data = compiled(qp_data) if params.compile else qp_data
         self.compiled = self._qp_data is not qp_data
+        #: Per-call profile (appended by :meth:`solve`): QP-data evaluation, condensing
+        #: (daqp only) and QP solve wall times [s] and QP iterations, summed over the
+        #: call's SQP steps.
+        self.profile: dict[str, list[float]] = {
+            "qp_data_s": [],
+            "condense_s": [],
+            "qp_s": [],
+            "qp_iterations": [],
+        }
+        if self.dense:
+            return
         N = problem.horizon_steps
         opts = {
             "N": N,
@@ -223,9 +251,6 @@ class RtiSolver:
         self._qp = ca.conic("atlas_mpc_qp", "hpipm", sp, opts)
         cold = {**opts, "hpipm": {**opts["hpipm"], "iter_max": COLD_QP_ITERATIONS, "warm_start": 0}}
         self._qp_cold = ca.conic("atlas_mpc_qp_cold", "hpipm", sp, cold)
-        #: Per-call profile (appended by :meth:`solve`): QP-data evaluation and QP
-        #: solve wall times [s] and hpipm iterations, summed over the call's SQP steps.
-        self.profile: dict[str, list[float]] = {"qp_data_s": [], "qp_s": [], "qp_iterations": []}
 
     def solve(
         self,
@@ -241,6 +266,8 @@ class RtiSolver:
         regardless of the time budget: the real-time iteration needs a converged
         point to start from.
         """
+        if self.dense:
+            return self._solve_dense(p, w0, cold=lam_g0 is None)
         pr = self.problem
         cold = lam_g0 is None
         qp = self._qp_cold if cold else self._qp
@@ -310,6 +337,7 @@ class RtiSolver:
         except RuntimeError as exc:
             status = f"exception: {exc}"
         self.profile["qp_data_s"].append(t_data)
+        self.profile["condense_s"].append(0.0)
         self.profile["qp_s"].append(t_qp)
         self.profile["qp_iterations"].append(qp_iters)
         return SolveResult(
@@ -318,6 +346,65 @@ class RtiSolver:
             lam_w=lam_w,
             cost=cost,
             success=done > 0,  # at least one full SQP step was taken
+            status=status,
+            iterations=done,
+            solve_time_s=time.perf_counter() - t0,
+        )
+
+    def _solve_dense(self, p: np.ndarray, w0: np.ndarray, cold: bool) -> SolveResult:
+        """The SQP steps of :meth:`solve` with the condensed QP solved by DAQP
+        (:mod:`atlas_mpc.condensing`). Multipliers are DAQP's own, kept between calls
+        as its warm start; the NLP-sized ones returned are zeros."""
+        pr = self.problem
+        iterations = self.params.sqp_iterations
+        if cold:
+            iterations = max(COLD_SQP_ITERATIONS, iterations)
+            self._condensed.reset()
+        t0 = time.perf_counter()
+        budget = self.params.time_budget_ms / 1e3
+        w = np.asarray(w0, float).copy()
+        status, done, cost = "not started", 0, float("nan")
+        t_data = t_cond = t_qp = 0.0
+        qp_iters = 0
+        try:
+            for _ in range(iterations):
+                ta = time.perf_counter()
+                out = self._qp_data(w, p)
+                jr_nz, r, a_nz, g = (np.asarray(out[i]).ravel() for i in range(4))
+                t_data += time.perf_counter() - ta
+                left = budget - (time.perf_counter() - t0)
+                limit = left if (not cold and math.isfinite(budget) and left > 0) else 0.0
+                res = self._condensed.solve(jr_nz, r, a_nz, g, w, time_limit_s=limit)
+                t_cond += res.condense_s
+                t_qp += res.solve_s
+                qp_iters += res.iterations
+                status = res.status
+                if not res.success:
+                    self._condensed.reset()
+                    status += " (QP failed; the last full SQP step is the result)"
+                    break
+                w = w + res.dw
+                done += 1
+                elapsed = time.perf_counter() - t0
+                if cold and float(np.max(np.abs(res.dw))) < COLD_STEP_TOL:
+                    break
+                if not cold and done < iterations and elapsed * (done + 1) / done > budget:
+                    status += " (stopped: another iteration would exceed the time budget)"
+                    break
+            if done:
+                cost = float(self._qp_data(w, p)[4]) if self.params.report_cost else float("nan")
+        except RuntimeError as exc:
+            status = f"exception: {exc}"
+        self.profile["qp_data_s"].append(t_data)
+        self.profile["condense_s"].append(t_cond)
+        self.profile["qp_s"].append(t_qp)
+        self.profile["qp_iterations"].append(qp_iters)
+        return SolveResult(
+            w=w,
+            lam_g=np.zeros(pr.g.numel()),
+            lam_w=np.zeros(w.size),
+            cost=cost,
+            success=done > 0,
             status=status,
             iterations=done,
             solve_time_s=time.perf_counter() - t0,

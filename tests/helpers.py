@@ -14,7 +14,8 @@ from atlas_mpc.profiles import Profile
 def fast_config(horizon_steps: int = 10, **mpc) -> Config:
     """Default platform and weights, shorter horizon on a uniform 0.05 s grid with a
     0.05 s control period unless given (tests only)."""
-    mpc.setdefault("control_period", mpc.get("dt", 0.05))
+    mpc.setdefault("dt", 0.05)
+    mpc.setdefault("control_period", mpc["dt"])
     return dataclasses.replace(Config(), mpc=MpcParams(horizon_steps=horizon_steps, **mpc))
 
 

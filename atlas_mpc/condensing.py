@@ -1,0 +1,318 @@
+"""Full condensing of the real-time iteration's QP: the states eliminated, a dense QP in
+the inputs alone, solved by an active-set method (DAQP).
+
+The multiple-shooting QP of :class:`atlas_mpc.solvers.RtiSolver` in ``Δw = (Δx_0, Δu_0,
+Δx_1, …, Δx_N)`` has, from the linearised gap constraints,
+
+``Δx_0 = −g_init``,  ``Δx_{k+1} = A_k Δx_k + B_k Δu_k + g_k``
+(``g_k`` the gap of stage ``k``, ``F(x_k, u_k) − x_{k+1}``),
+
+so ``Δw = T ΔU + t`` with ``ΔU = (Δu_0, …, Δu_{N−1})``: ``T`` and ``t`` by the forward
+recursion above (``A_k``, ``B_k`` are blocks of the constraint Jacobian). Substituted
+into the Gauss–Newton cost ``‖r + J_r Δw‖²`` and the path constraints
+``lbg − g ≤ A_p Δw ≤ ubg − g``:
+
+``min ½ ΔUᵀ (2 R_cᵀ R_c + ρ I) ΔU + 2 (R_cᵀ r_c)ᵀ ΔU``,  ``R_c = J_r T``, ``r_c = r + J_r t``,
+
+subject to the condensed path rows ``A_p T``, the rows of ``T`` for the states with a
+finite bound, and the input bounds as simple bounds. Only bounds that exist are
+declared: a row with both bounds infinite is left out. With ``N`` stages of ``n_x``
+states and ``n_u`` inputs the dense QP has ``N n_u`` variables (128 on the default
+problem against 655 in the sparse one). DAQP is a dual active-set solver and takes the
+previous step's multipliers as its start, so a step whose active set does not change
+costs a few iterations.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.linalg import blas as _blas
+from scipy.linalg import lapack as _lapack
+
+from atlas_mpc.ocp import MpcProblem
+
+#: Bound magnitude that DAQP reads as "none" (rows without finite bounds are dropped; a
+#: one-sided row gets this on its open side).
+_DAQP_INF = 1e30
+
+
+@dataclass(frozen=True)
+class DenseQpResult:
+    """Step ``Δw`` of the multiple-shooting QP, from the dense solve.
+
+    Attributes
+    ----------
+    dw : ndarray
+        Step of every NLP variable.
+    success : bool
+        DAQP reports an optimum (exit flag 1 or 2).
+    status : str
+        DAQP's exit flag in words.
+    iterations : int
+        Active-set iterations.
+    condense_s, solve_s : float
+        Wall time of the condensing and of the dense solve [s].
+    """
+
+    dw: np.ndarray
+    success: bool
+    status: str
+    iterations: int
+    condense_s: float
+    solve_s: float
+
+
+_EXITFLAGS = {
+    1: "optimal",
+    2: "optimal (soft constraints relaxed)",
+    -1: "infeasible",
+    -2: "cycling",
+    -3: "unbounded",
+    -4: "iteration limit",
+    -5: "nonconvex",
+    -6: "initial point infeasible",
+    -7: "time limit",
+}
+
+
+class CondensedQp:
+    """The condensing map of one :class:`MpcProblem`, set up once from the sparsity
+    of the QP data, then :meth:`solve` per SQP step.
+
+    Parameters
+    ----------
+    problem
+        The NLP; its stage-wise layout (``x_index``, ``u_index``, ``g_groups``,
+        ``g_stage``) is what the condensing uses.
+    jr_sparsity, a_sparsity
+        CasADi sparsities of ``J_r = ∂r/∂w`` and ``A = ∂g/∂w``.
+    regularisation
+        ``ρ`` added to the condensed Hessian's diagonal.
+    max_iter
+        DAQP's iteration limit.
+    """
+
+    def __init__(
+        self,
+        problem: MpcProblem,
+        jr_sparsity,
+        a_sparsity,
+        regularisation: float,
+        max_iter: int,
+    ) -> None:
+        import daqp  # noqa: F401  (fail here, at construction, if it is missing)
+
+        pr = problem
+        self.problem = pr
+        self.rho = regularisation
+        self.max_iter = max_iter
+        N, nx, nu = pr.horizon_steps, pr.layouts.nx, pr.layouts.nu
+        self.N, self.nx, self.nu = N, nx, nu
+        n_w = int(pr.w.numel())
+        self.n_w = n_w
+        self._jr = _csc_from_casadi(jr_sparsity)
+        A = _csc_from_casadi(a_sparsity)
+        self._a = A
+        dyn = pr.g_groups["dynamics"]
+        # gap rows of stage k, in state order (stage-by-stage construction in ocp.py)
+        self.dyn_rows = dyn.reshape(N, nx)
+        self.init_rows = pr.g_groups["initial"]
+        skip = np.zeros(A.shape[0], dtype=bool)
+        skip[dyn] = skip[self.init_rows] = True
+        self.path_rows = np.nonzero(~skip)[0]
+        # the dense blocks A_k (nx × nx) and B_k (nx × nu) are gathered from A's
+        # nonzeros by fixed index maps: nonzero → flat position in the block arrays
+        rows, cols = _coo(A)
+        stage_of_col = np.full(n_w, -1)
+        local_col = np.full(n_w, -1)
+        is_u = np.zeros(n_w, dtype=bool)
+        for k in range(N + 1):
+            stage_of_col[pr.x_index[k]] = k
+            local_col[pr.x_index[k]] = np.arange(nx)
+        for k in range(N):
+            stage_of_col[pr.u_index[k]] = k
+            local_col[pr.u_index[k]] = np.arange(nu)
+            is_u[pr.u_index[k]] = True
+        row_stage = np.full(A.shape[0], -1)
+        row_local = np.full(A.shape[0], -1)
+        row_stage[dyn] = np.repeat(np.arange(N), nx)
+        row_local[dyn] = np.tile(np.arange(nx), N)
+        nz = np.arange(rows.size)
+        in_dyn = row_stage[rows] >= 0
+        same = in_dyn & (stage_of_col[cols] == row_stage[rows])
+        ax = same & ~is_u[cols]
+        bu = same & is_u[cols]
+        k_r, i_r = row_stage[rows], row_local[rows]
+        self._ax_nz = nz[ax]
+        self._ax_flat = (k_r[ax] * nx + i_r[ax]) * nx + local_col[cols[ax]]
+        self._bu_nz = nz[bu]
+        self._bu_flat = (k_r[bu] * nx + i_r[bu]) * nu + local_col[cols[bu]]
+        # anything else in a gap row must be the −I of x_{k+1}
+        other = in_dyn & ~same
+        ok = (stage_of_col[cols[other]] == k_r[other] + 1) & ~is_u[cols[other]]
+        if not np.all(ok):
+            raise ValueError("the gap constraints couple more than two stages")
+        # path rows and the state rows with a finite bound, as sparse row blocks
+        self._a_path, self._a_path_nz = _row_subset(A, self.path_rows)
+        lbw, ubw = pr.lbw, pr.ubw
+        u_all = pr.u_index.ravel()
+        x_bounded = np.setdiff1d(np.nonzero(np.isfinite(lbw) | np.isfinite(ubw))[0], u_all)
+        self.x_bounded = x_bounded
+        self.u_all = u_all
+        self._dual: np.ndarray | None = None
+        self._eye = np.eye(N * nu)
+        self._zero = np.zeros(N * nu)
+        self._diag = np.diag_indices(N * nu)
+        self._dyn_flat = self.dyn_rows.ravel()
+        self._Tx0 = np.zeros((nx, N * nu))
+        # T (n_w × N n_u): the input rows are the identity blocks, set once
+        self._T = np.zeros((n_w, N * nu))
+        for k in range(N):
+            self._T[pr.u_index[k], k * nu + np.arange(nu)] = 1.0
+        self._t = np.zeros(n_w)
+
+    def reset(self) -> None:
+        """Forget the dual warm start (after a failure or a restart)."""
+        self._dual = None
+
+    def solve(
+        self,
+        jr_nz: np.ndarray,
+        r: np.ndarray,
+        a_nz: np.ndarray,
+        g: np.ndarray,
+        w: np.ndarray,
+        time_limit_s: float = 0.0,
+    ) -> DenseQpResult:
+        """The step of the QP linearised at ``w`` (QP data as nonzeros of ``J_r``, ``A``)."""
+        import time
+
+        import daqp
+
+        t0 = time.perf_counter()
+        pr, N, nx, nu = self.problem, self.N, self.nx, self.nu
+        nU = N * nu
+        Ax = np.zeros(N * nx * nx)
+        Ax[self._ax_flat] = a_nz[self._ax_nz]
+        Ax = Ax.reshape(N, nx, nx)
+        Bu = np.zeros(N * nx * nu)
+        Bu[self._bu_flat] = a_nz[self._bu_nz]
+        Bu = Bu.reshape(N, nx, nu)
+        lbg, ubg = pr.lbg, pr.ubg
+        # forward recursion: the gap rows read A_k Δx_k + B_k Δu_k − Δx_{k+1} = lbg − g
+        # (an equality), so Δx_{k+1} = A_k Δx_k + B_k Δu_k + c_k with c_k = g − lbg;
+        # the initial rows read Δx_0 = lbg − g. T's input rows are constant (set once).
+        T, t = self._T, self._t
+        c_all = g[self._dyn_flat] - lbg[self._dyn_flat]
+        tx = lbg[self.init_rows] - g[self.init_rows]
+        Tx = self._Tx0
+        for k in range(N):
+            xi = pr.x_index[k]
+            T[xi], t[xi] = Tx, tx
+            Tx = Ax[k] @ Tx
+            Tx[:, k * nu : (k + 1) * nu] += Bu[k]
+            tx = Ax[k] @ tx + c_all[k * nx : (k + 1) * nx]
+        T[pr.x_index[N]], t[pr.x_index[N]] = Tx, tx
+        # cost: H = 2 R_cᵀ R_c + ρ I (upper triangle, BLAS syrk), q = 2 R_cᵀ r_c
+        Jr = self._jr
+        Jr.data[:] = jr_nz
+        Rc = Jr @ T
+        rc = r + Jr @ t
+        H = _blas.dsyrk(2.0, Rc.T, trans=0)  # Rc.T is Fortran-ordered: no copy
+        H[self._diag] += self.rho
+        q = 2.0 * (Rc.T @ rc)
+        # constraints: path rows and bounded states (rows without a finite bound left
+        # out), then the input bounds
+        Ap = self._a_path
+        Ap.data[:] = a_nz[self._a_path_nz]
+        xb = self.x_bounded
+        C = np.vstack([Ap @ T, T[xb]])
+        off = np.concatenate([Ap @ t, t[xb]])
+        lo = np.concatenate([lbg[self.path_rows] - g[self.path_rows], pr.lbw[xb] - w[xb]]) - off
+        hi = np.concatenate([ubg[self.path_rows] - g[self.path_rows], pr.ubw[xb] - w[xb]]) - off
+        keep = np.isfinite(lo) | np.isfinite(hi)
+        C, lo, hi = C[keep], lo[keep], hi[keep]
+        ua = self.u_all
+        lo_u, hi_u = pr.lbw[ua] - w[ua], pr.ubw[ua] - w[ua]
+        # least-distance form: with H = UᵀU (Cholesky) and v = U ΔU + U⁻ᵀ q the cost is
+        # ½‖v‖² (+ const) and ΔU = U⁻¹ v − H⁻¹ q; every row (the input bounds included)
+        # becomes a general row of M = [C; I] U⁻¹. LAPACK/BLAS do the factorisation and
+        # the triangular products; DAQP's own setup of an identity Hessian is trivial.
+        U, info_chol = _lapack.dpotrf(H, lower=0, clean=1)
+        if info_chol != 0:
+            return DenseQpResult(
+                np.zeros(self.n_w),
+                False,
+                "condensed Hessian not positive definite",
+                0,
+                time.perf_counter() - t0,
+                0.0,
+            )
+        Uinv, _ = _lapack.dtrtri(U, lower=0)
+        x_free = Uinv @ (Uinv.T @ q)  # H⁻¹ q
+        M = np.empty((C.shape[0] + nU, nU))
+        # (C U⁻¹)ᵀ = U⁻ᵀ Cᵀ, with Cᵀ a Fortran-ordered view of C
+        M[: C.shape[0]] = _blas.dtrmm(1.0, Uinv, C.T, side=0, lower=0, trans_a=1).T
+        M[C.shape[0] :] = Uinv
+        shift = np.concatenate([C @ x_free, x_free])
+        blower = np.concatenate([lo, lo_u]) + shift
+        bupper = np.concatenate([hi, hi_u]) + shift
+        np.clip(blower, -_DAQP_INF, _DAQP_INF, out=blower)
+        np.clip(bupper, -_DAQP_INF, _DAQP_INF, out=bupper)
+        t1 = time.perf_counter()
+        sense = np.zeros(blower.size, dtype=np.int32)
+        kw = {"iter_limit": self.max_iter}
+        if time_limit_s > 0:
+            kw["time_limit"] = time_limit_s
+        if self._dual is not None and self._dual.size == blower.size:
+            kw["dual_start"] = self._dual
+        v, _f, flag, info = daqp.solve(self._eye, self._zero, M, bupper, blower, sense, **kw)
+        t2 = time.perf_counter()
+        flag = int(flag)
+        success = flag in (1, 2) and bool(np.all(np.isfinite(v)))
+        self._dual = np.asarray(info["lam"], float).copy() if success else None
+        if success:
+            dU = Uinv @ np.asarray(v, float) - x_free
+            dw = T @ dU + t
+        else:
+            dw = np.zeros(self.n_w)
+        return DenseQpResult(
+            dw=dw,
+            success=success,
+            status=f"daqp {_EXITFLAGS.get(flag, f'exit flag {flag}')}",
+            iterations=int(info.get("iterations", 0)),
+            condense_s=t1 - t0,
+            solve_s=t2 - t1,
+        )
+
+
+def _csc_from_casadi(sparsity) -> sp.csc_matrix:
+    """An all-zero SciPy CSC matrix with CasADi's sparsity (same nonzero order)."""
+    nrow, ncol = sparsity.size()
+    colind = np.asarray(sparsity.colind(), dtype=np.int64)
+    row = np.asarray(sparsity.row(), dtype=np.int64)
+    return sp.csc_matrix((np.zeros(row.size), row, colind), shape=(nrow, ncol))
+
+
+def _coo(M: sp.csc_matrix) -> tuple[np.ndarray, np.ndarray]:
+    """Row and column of every stored nonzero, in storage order."""
+    cols = np.repeat(np.arange(M.shape[1]), np.diff(M.indptr))
+    return M.indices.copy(), cols
+
+
+def _row_subset(M: sp.csc_matrix, rows: np.ndarray) -> tuple[sp.csr_matrix, np.ndarray]:
+    """An all-zero CSR matrix with the structure of ``M[rows]`` and, for each of its
+    stored entries in order, the position of that nonzero in ``M``."""
+    r, c = _coo(M)
+    pos = np.full(M.shape[0], -1)
+    pos[rows] = np.arange(rows.size)
+    sel = np.nonzero(pos[r] >= 0)[0]
+    sub_r, sub_c = pos[r[sel]], c[sel]
+    order = np.lexsort((sub_c, sub_r))  # CSR order: by row, then column
+    sel, sub_r, sub_c = sel[order], sub_r[order], sub_c[order]
+    indptr = np.concatenate([[0], np.cumsum(np.bincount(sub_r, minlength=rows.size))])
+    sub = sp.csr_matrix((np.zeros(sel.size), sub_c, indptr), shape=(rows.size, M.shape[1]))
+    return sub, sel
