@@ -1,4 +1,5 @@
-"""Real-time preset: RTI on hpipm against IPOPT, the time budget, compiled-code cache."""
+"""Real-time preset: RTI (condensed on DAQP, sparse on hpipm) against IPOPT, the two QP
+solvers against each other, the time budget, compiled-code cache."""
 
 from __future__ import annotations
 
@@ -34,7 +35,8 @@ def _problem_data(config, linear):
     return pr, pr.pack_parameters(x0, y, np.full((N + 1, 3), [0.2, 0, 0])), x0
 
 
-def test_rti_on_linear_problem_equals_ipopt():
+@pytest.mark.parametrize("qp_solver", ["daqp", "hpipm"])
+def test_rti_on_linear_problem_equals_ipopt(qp_solver):
     """Gauss–Newton SQP solves the linearised (LQ) problem exactly: IPOPT's torques; and
     the IPOPT optimum is a fixed point of one warm real-time iteration. (The sphere
     alone: the gantry's recoverability constraint is not linear.)"""
@@ -42,7 +44,8 @@ def test_rti_on_linear_problem_equals_ipopt():
     pr, p, x0 = _problem_data(cfg, linear=True)
     w0 = pr.initial_guess(x0)
     ref = NlpSolver(pr, SolverParams(name="ipopt", tol=1e-10)).solve(p, w0)
-    tight = SolverParams(name="rti", compile=False, qp_tol=1e-10)  # converged QPs, like IPOPT
+    # converged QPs, like IPOPT
+    tight = SolverParams(name="rti", compile=False, qp_tol=1e-10, qp_solver=qp_solver)
     rti = RtiSolver(pr, tight).solve(p, w0)
     assert ref.success and rti.success
     _, tau_ref = pr.unpack(ref.w)
@@ -54,13 +57,18 @@ def test_rti_on_linear_problem_equals_ipopt():
     np.testing.assert_allclose(pr.unpack(warm.w)[1], tau_ref, atol=LQ_TOL * pr.torque_scale)
 
 
-def test_sqp_iterations_converge_to_ipopt_on_nonlinear_problem():
-    """Iterated Gauss–Newton SQP (hpipm) reaches IPOPT's optimum of the full NLP."""
-    cfg = fast_config(12)
+@pytest.mark.parametrize("graded", [False, True], ids=["uniform", "graded"])
+@pytest.mark.parametrize("qp_solver", ["daqp", "hpipm"])
+def test_sqp_iterations_converge_to_ipopt_on_nonlinear_problem(qp_solver, graded):
+    """Iterated Gauss–Newton SQP reaches IPOPT's optimum of the full 6-DOF NLP, with
+    either QP solver, on the uniform and on a graded shooting grid."""
+    cfg = fast_config(12, **({"control_period": 0.01, "dt": 0.08} if graded else {}))
     pr, p, x0 = _problem_data(cfg, linear=False)
     w0 = pr.initial_guess(x0)
     ref = NlpSolver(pr, SolverParams(name="ipopt", tol=1e-10)).solve(p, w0)
-    params = SolverParams(name="rti", compile=False, sqp_iterations=15, qp_tol=1e-10)
+    params = SolverParams(
+        name="rti", compile=False, sqp_iterations=15, qp_tol=1e-10, qp_solver=qp_solver
+    )
     sqp = RtiSolver(pr, params).solve(p, w0)
     assert ref.success and sqp.success
     _, tau_ref = pr.unpack(ref.w)
@@ -85,6 +93,73 @@ def test_rti_closed_loop_keeps_limits_and_tracks():
     assert scores["rti"] < 1.1 * scores["ipopt"]
 
 
+#: The condensed QP's step (DAQP) and the sparse QP's (qpOASES) agree to this [scaled units].
+QP_CROSS_TOL = 1e-6
+
+
+def test_condensed_qp_step_equals_the_sparse_one_with_active_limits():
+    """At a point where many limits bind (mid roll step, 6-DOF, graded grid), the
+    condensed QP's step solved by DAQP equals the sparse multiple-shooting QP's solved
+    by a second active-set solver (qpOASES, from CasADi), with the same cost, and it
+    satisfies the linearised gap constraints exactly."""
+    import casadi as ca
+
+    cfg = fast_config(10, control_period=0.01, dt=0.08)
+    prof = roll_step_profile(duration=0.8, rate=2.5, dt=0.01)
+    ctrl = MpcController(cfg, prof)
+    res = simulate(cfg, prof, ctrl)
+    pr = ctrl.problem
+    x0 = ctrl.state_vector(ctrl_state(res))
+    y_ref, w_ref = ctrl.preview.window(res.t.size - 1)
+    p = pr.pack_parameters(x0, y_ref, w_ref)
+    w = ctrl._w.copy()
+    w[pr.x_index[0]] = p[: pr.layouts.nx]
+    tight = dict(compile=False, max_iter=1000)
+    sparse = RtiSolver(pr, SolverParams(qp_solver="hpipm", **tight))
+    dense = RtiSolver(pr, SolverParams(qp_solver="daqp", **tight))
+    H, q, A, g, _ = sparse._qp_data(w, p)
+    g = np.asarray(g).ravel()
+    qpoases = ca.conic(
+        "qpoases_ref",
+        "qpoases",
+        {"h": H.sparsity(), "a": A.sparsity()},
+        {"printLevel": "none", "error_on_fail": False},
+    )
+    ref = qpoases(h=H, g=q, a=A, lba=pr.lbg - g, uba=pr.ubg - g, lbx=pr.lbw - w, ubx=pr.ubw - w)
+    assert qpoases.stats()["success"]
+    dw_ref = np.asarray(ref["x"]).ravel()
+    out = dense._qp_data(w, p)
+    jr, r, a_nz, g2 = (np.asarray(out[i]).ravel() for i in range(4))
+    step = dense._condensed.solve(jr, r, a_nz, g2, w)
+    assert step.success
+    Hs, As, qv = H.sparse(), A.sparse(), np.asarray(q).ravel()
+
+    def cost(dw):
+        return 0.5 * dw @ Hs @ dw + qv @ dw
+
+    assert cost(step.dw) == pytest.approx(cost(dw_ref), rel=1e-9)
+    np.testing.assert_allclose(step.dw, dw_ref, atol=QP_CROSS_TOL)
+    dyn = pr.g_groups["dynamics"]
+    np.testing.assert_allclose(As[dyn] @ step.dw, -g[dyn], atol=1e-10)
+    Ad = As @ step.dw
+    path = ~np.isin(np.arange(g.size), np.concatenate([dyn, pr.g_groups["initial"]]))
+    active = (Ad > pr.ubg - g - 1e-8) | (Ad < pr.lbg - g + 1e-8)
+    assert np.count_nonzero(active & path) >= 10  # the limits are in play
+
+
+def ctrl_state(res):
+    """The platform state at the last step of a run."""
+    from atlas_mpc.controllers.base import PlatformState
+
+    return PlatformState(
+        q=res.q[-1],
+        omega_B=res.omega_B[-1],
+        p_G=res.gantry_p[-1],
+        v_G=res.gantry_v[-1],
+        a_G=res.gantry_a[-1],
+    )
+
+
 def test_time_budget_uses_shifted_plan_and_counts():
     """A budget no solve can meet: after the start-up solve (exempt) every step is counted
     late and its result is not used (the shifted plan is sent)."""
@@ -100,7 +175,13 @@ def test_time_budget_uses_shifted_plan_and_counts():
 
 @pytest.mark.parametrize(
     "field,value",
-    [("time_budget_ms", 0.0), ("sqp_iterations", 0), ("compile", "yes"), ("name", "acados")],
+    [
+        ("time_budget_ms", 0.0),
+        ("sqp_iterations", 0),
+        ("compile", "yes"),
+        ("name", "acados"),
+        ("qp_solver", "qpoases"),
+    ],
 )
 def test_solver_config_is_validated(field, value):
     """Bad solver settings are refused, naming the field."""
