@@ -74,7 +74,7 @@ from atlas_mpc.rotations import quat_normalize, quat_to_rotation
 
 NY = 6  # perceived outputs: f̂ (3), ω̂ (3)
 #: Longest RK4 step of the sphere's dynamics [s] (``mpc.rk4_substeps`` per this length).
-RK4_MAX_STEP = 0.05
+RK4_MAX_STEP = 0.1
 #: The cost weights are per this much of the horizon [s]: the stage cost of an
 #: interval of length h is weighted by h / COST_INTERVAL (a Riemann sum of the cost
 #: integral), so that the weights tuned on the 0.05 s uniform grid keep their meaning.
