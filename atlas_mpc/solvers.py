@@ -221,6 +221,16 @@ class RtiSolver:
             )
         self._qp_data = compiled(qp_data) if params.compile else qp_data
         self.compiled = self._qp_data is not qp_data
+        if self.dense:
+            # zero-copy evaluation into preallocated arrays (no DM conversions per step)
+            fn = self._qp_data
+            self._buf, self._eval = fn.buffer()
+            self._arg = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
+            self._res = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
+            for i, a in enumerate(self._arg):
+                self._buf.set_arg(i, memoryview(a))
+            for i, r in enumerate(self._res):
+                self._buf.set_res(i, memoryview(r))
         #: Per-call profile (appended by :meth:`solve`): QP-data evaluation, condensing
         #: (daqp only) and QP solve wall times [s] and QP iterations, summed over the
         #: call's SQP steps.
@@ -369,8 +379,9 @@ class RtiSolver:
         try:
             for _ in range(iterations):
                 ta = time.perf_counter()
-                out = self._qp_data(w, p)
-                jr_nz, r, a_nz, g = (np.asarray(out[i]).ravel() for i in range(4))
+                self._arg[0][:], self._arg[1][:] = w, p
+                self._eval()
+                jr_nz, r, a_nz, g = self._res[:4]
                 t_data += time.perf_counter() - ta
                 left = budget - (time.perf_counter() - t0)
                 limit = left if (not cold and math.isfinite(budget) and left > 0) else 0.0
@@ -391,8 +402,10 @@ class RtiSolver:
                 if not cold and done < iterations and elapsed * (done + 1) / done > budget:
                     status += " (stopped: another iteration would exceed the time budget)"
                     break
-            if done:
-                cost = float(self._qp_data(w, p)[4]) if self.params.report_cost else float("nan")
+            if done and self.params.report_cost:
+                self._arg[0][:], self._arg[1][:] = w, p
+                self._eval()
+                cost = float(self._res[4][0])
         except RuntimeError as exc:
             status = f"exception: {exc}"
         self.profile["qp_data_s"].append(t_data)
