@@ -1,8 +1,8 @@
 """Solve-time benchmark of the MPC solver presets on the standard problem.
 
-The standard problem is the default configuration (N = 40, dt = 0.05 s, the full
-model with vestibular states, every constraint) in closed loop on a hard profile
-(the JSBSim f16 360° roll, where the skid limit is active). Each preset runs the
+The standard problem is the default configuration (6-DOF, 31 states, commands at
+100 Hz, N = 16 graded shooting intervals over 2.51 s, every constraint) in closed loop
+on a hard profile (the JSBSim f16 360° roll, where the skid limit is active). Each preset runs the
 same closed loop on the same machine, one after the other; the figures are the
 wall time of each controller step (parameter packing, solve, unpacking), and the
 score E of the run. ``do-mpc`` (where installed) is do-mpc's MPC on the same
@@ -104,11 +104,14 @@ def bench(
         breakdown = None
         if prof:
             data_ms = 1e3 * np.asarray(prof["qp_data_s"])
+            cond_ms = 1e3 * np.asarray(prof["condense_s"])
             qp_ms = 1e3 * np.asarray(prof["qp_s"])
             breakdown = {
+                "qp_solver": config.solver.qp_solver,
                 "qp_data_ms_p50": float(np.median(data_ms)),
+                "condense_ms_p50": float(np.median(cond_ms)),
                 "qp_solve_ms_p50": float(np.median(qp_ms)),
-                "other_ms_p50": float(np.median(st - data_ms - qp_ms)),
+                "other_ms_p50": float(np.median(st - data_ms - cond_ms - qp_ms)),
                 "qp_iterations_p50": float(np.median(prof["qp_iterations"])),
             }
         p50 = float(np.percentile(st, 50))
@@ -139,7 +142,8 @@ def bench(
         },
         "profile": str(profile_path),
         "horizon_steps": config.mpc.horizon_steps,
-        "dt": config.mpc.control_period,
+        "control_period": config.mpc.control_period,
+        "horizon": config.mpc.horizon,
         "rows": rows,
     }
 
@@ -151,8 +155,8 @@ def format_bench(out: dict) -> str:
         f"{'E':>8}{'ΔE':>8}{'viol':>6}{'fallb':>6}{'late':>6}{'setup':>8}"
     )
     lines = [
-        f"profile {out['profile']}, N = {out['horizon_steps']}, dt = {out['dt']} s; "
-        "step times in ms",
+        f"profile {out['profile']}; control period {out['control_period']:g} s, "
+        f"N = {out['horizon_steps']} intervals over {out['horizon']:.2f} s; step times in ms",
         head,
     ]
     for r in out["rows"]:
@@ -164,9 +168,10 @@ def format_bench(out: dict) -> str:
     for r in out["rows"]:
         if r.breakdown:
             b = r.breakdown
+            cond = f"condensing {b['condense_ms_p50']:.2f} ms, " if b["qp_solver"] == "daqp" else ""
             lines.append(
-                f"{r.preset} step (median): QP data {b['qp_data_ms_p50']:.2f} ms, QP solve "
-                f"{b['qp_solve_ms_p50']:.2f} ms ({b['qp_iterations_p50']:.0f} hpipm "
-                f"iterations), rest of the step {b['other_ms_p50']:.2f} ms"
+                f"{r.preset} step (median): QP data {b['qp_data_ms_p50']:.2f} ms, {cond}QP "
+                f"solve {b['qp_solve_ms_p50']:.2f} ms ({b['qp_iterations_p50']:.0f} "
+                f"{b['qp_solver']} iterations), rest of the step {b['other_ms_p50']:.2f} ms"
             )
     return "\n".join(lines)

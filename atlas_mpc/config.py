@@ -398,6 +398,10 @@ class MpcParams:
     horizon_steps: int = 16  # N, the number of shooting intervals
     preview: Preview = Preview.ORACLE
     preview_decay_time: float = 0.3  # [s] time constant of the ``decay`` preview
+    # [s] with a predicted window (hold, decay) the tracking weights fade as exp(−t/τ) over
+    # the horizon, τ = this + the time the reference has been steady (controllers.mpc);
+    # inf: the prediction is trusted as the future itself
+    preview_confidence_time: float = 0.5
     kinematics: str = "exact"
     weight_specific_force: float = 51.76
     weight_angular_velocity: float = 1999.0
@@ -475,6 +479,14 @@ class MpcParams:
             "preview_decay_time",
             _finite_positive(p + "preview_decay_time", self.preview_decay_time),
         )
+        tc = self.preview_confidence_time
+        if isinstance(tc, bool) or not isinstance(tc, int | float) or not tc > 0:
+            raise ConfigError(
+                "must be a positive number [s] or inf",
+                field=p + "preview_confidence_time",
+                value=tc,
+            )
+        object.__setattr__(self, "preview_confidence_time", float(tc))
         if self.kinematics not in ("exact", "superposition"):
             raise ConfigError(
                 "must be 'exact' or 'superposition'", field=p + "kinematics", value=self.kinematics

@@ -69,7 +69,8 @@ def stage_functions(problem: MpcProblem) -> dict[str, ca.Function]:
         Y[:, k] = y
         W[:, k] = wr
         head = ca.vertcat(ca.SX.zeros(NX), ca.vec(Y), ca.vec(W), ca.DM(pr.sqrt_weights))
-        return ca.vertcat(head, ca.SX.zeros(pr.p.numel() - head.numel()))  # a_start unused
+        n_a = pr.p.numel() - head.numel() - (N + 1)  # a_start (unused here)
+        return ca.vertcat(head, ca.SX.zeros(n_a), ca.SX.ones(N + 1))  # full confidence
 
     R = ca.Function("R", [pr.w, pr.p], [pr.residual])
     G = ca.Function("G", [pr.w, pr.p], [pr.g])

@@ -284,11 +284,13 @@ class MpcProblem:
         y_ref: np.ndarray,
         omega_ref: np.ndarray,
         a_start: np.ndarray | None = None,
+        confidence: np.ndarray | None = None,
     ) -> np.ndarray:
         """Parameter vector from the current state (physical units) and the reference
         window: ``y_ref`` (N+1, 6) perceived, ``omega_ref`` (N+1, 3) raw [rad/s]; with
         the gantry ``a_start`` [m/s², G], its measured acceleration (default: the last
-        command ``a_prev`` of ``x0``)."""
+        command ``a_prev`` of ``x0``); ``confidence`` (N+1) scales the reference-tracking
+        residuals of each node (default 1: the window is the known future)."""
         L = self.layouts
         x0 = np.asarray(x0, dtype=float)
         extra = np.zeros(0)
@@ -301,6 +303,7 @@ class MpcProblem:
                 np.asarray(omega_ref, float).ravel(),
                 self.sqrt_weights,
                 extra,
+                np.ones(self.horizon_steps + 1) if confidence is None else confidence,
             ]
         )
 
@@ -390,7 +393,10 @@ def build_problem(
     # the gantry's actual (lagged) acceleration at the start of the first interval [m/s²]:
     # the start of that interval's servo transition, while a_prev is the last command
     p_a0 = ca.SX.sym("a_start", 3 if L.gantry else 0)
-    p = ca.vertcat(p_x0, ca.vec(p_y), ca.vec(p_w), p_sw, p_a0)
+    # trust in the reference window, per node (√ of the weight factor): 1 for a known
+    # future (oracle), fading over the horizon for a predicted one (controllers.mpc)
+    p_conf = ca.SX.sym("confidence", N + 1)
+    p = ca.vertcat(p_x0, ca.vec(p_y), ca.vec(p_w), p_sw, p_a0, p_conf)
     sw = {name: p_sw[i] for i, name in enumerate(WEIGHT_NAMES)}
 
     w_parts, lbw, ubw = [], [], []
@@ -494,9 +500,10 @@ def build_problem(
             slack = None
         # stage cost: weighted least squares, cost = Σ r² (r kept for Gauss–Newton)
         e = stage.Y(xk, ctrl) - p_y[:, k]
-        add_res(cw * sw["weight_specific_force"] * e[0:3])
-        add_res(cw * sw["weight_angular_velocity"] * e[3:6])
-        add_res(cw * sw["weight_rate_tracking"] * (XK["omega"] - p_w[:, k]))
+        cr = cw * p_conf[k]  # the reference-tracking terms, weighted by the trust in it
+        add_res(cr * sw["weight_specific_force"] * e[0:3])
+        add_res(cr * sw["weight_angular_velocity"] * e[3:6])
+        add_res(cr * sw["weight_rate_tracking"] * (XK["omega"] - p_w[:, k]))
         if L.gantry:
             add_res(cw * sw["weight_gantry_position"] * XK["p"])
             add_res(cw * sw["weight_gantry_velocity"] * XK["v"])

@@ -150,3 +150,25 @@ def test_a_profile_off_the_control_grid_is_refused():
     prof = Profile(t=t, f_ref=np.zeros((11, 3)), omega_ref=np.zeros((11, 3)), path="p.csv")
     with pytest.raises(ValueError, match=r"control period 0\.01 s"):
         simulate(cfg, prof, None, commands=np.zeros((11, 3)))
+
+
+def test_predicted_window_is_trusted_by_how_long_the_reference_has_held():
+    """With the oracle every node has full weight; with `hold` the tracking weights fade
+    as exp(−t/τ), τ = preview_confidence_time + the time the reference has been steady:
+    a ramping reference keeps τ at its minimum, a steady one lets it grow."""
+    cfg = fast_config(6, control_period=0.01, dt=0.04)
+    n = 300
+    t = np.arange(n) * 0.01
+    f = np.tile([0.0, 0.0, 9.80665], (n, 1))
+    f[:, 1] = np.where(t < 1.0, 5.0 * t, 5.0)  # 5 m/s³ ramp for 1 s, then held
+    prof = Profile(t=t, f_ref=f, omega_ref=np.zeros((n, 3)))
+    oracle = MpcController(cfg, prof)
+    np.testing.assert_array_equal(oracle._trust(50), 1.0)
+    hold_cfg = dataclasses.replace(cfg, mpc=dataclasses.replace(cfg.mpc, preview="hold"))
+    hold = MpcController(hold_cfg, prof)
+    t_nodes = 0.01 * hold.problem.node_periods
+    tau0 = hold_cfg.mpc.preview_confidence_time
+    trust = [hold._trust(k) for k in range(n)]
+    np.testing.assert_allclose(trust[80], np.exp(-t_nodes / (2 * tau0)))  # still ramping
+    assert trust[-1][-1] > trust[150][-1] > trust[80][-1]  # held: trusted more and more
+    assert all(tr[0] == 1.0 for tr in trust)  # the present is known

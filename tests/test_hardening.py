@@ -394,7 +394,7 @@ def test_every_field_survives_every_hostile_value(section):
 
 
 def _check_finite(d: dict, key: str, v) -> None:
-    allowed_inf = {"time_budget_ms"}
+    allowed_inf = {"time_budget_ms", "preview_confidence_time"}  # inf: none
     for k, x in d.items():
         if isinstance(x, float) and k not in allowed_inf:
             assert math.isfinite(x), (key, v, k, x)

@@ -278,7 +278,8 @@ def test_bench_reports_every_preset(monkeypatch):
     rows = {r.preset: r for r in out["rows"]}
     assert list(rows) == ["ipopt", "rti"]
     assert rows["ipopt"].speedup_p50 == 1.0 and rows["ipopt"].E_change == 0.0
-    assert rows["rti"].breakdown["qp_iterations_p50"] >= 1
+    b = rows["rti"].breakdown
+    assert b["qp_solver"] == "daqp" and b["condense_ms_p50"] > 0 and b["qp_solve_ms_p50"] > 0
     assert rows["rti"].p50_ms <= rows["rti"].p99_ms <= rows["rti"].max_ms
     text = B.format_bench(out)
-    assert "ipopt" in text and "QP solve" in text
+    assert "ipopt" in text and "QP solve" in text and "condensing" in text

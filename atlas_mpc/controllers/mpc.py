@@ -36,6 +36,10 @@ from atlas_mpc.solvers import NlpSolver, RtiSolver, SolveResult, make_solver
 
 #: Unusable solves in a row after which the warm start is rebuilt from the measured state.
 RESTART_AFTER_FAILURES = 3
+#: A reference channel moving faster than this over STEADY_WINDOW is not steady:
+#: [f (m/s³) × 3, ω (rad/s²) × 3].
+STEADY_RATE = np.array([3.0, 3.0, 3.0, 0.3, 0.3, 0.3])
+STEADY_WINDOW = 0.3  # [s]
 
 
 @dataclass(frozen=True, eq=False)
@@ -115,7 +119,35 @@ class MpcController:
             self.problem, u_ref, config.mpc.preview, config.mpc.preview_decay_time
         )
         self.safety = SafetyCheck(config)
+        # a predicted window (hold, decay) is trusted less the further ahead it reaches:
+        # its tracking terms fade with exp(−t/τ) over the horizon (weights, so √ here)
+        self._u_ref = u_ref
+        self._t_nodes = self.problem.stage.dt * self.problem.node_periods  # [s]
         self.reset(PlatformState())
+
+    def _trust(self, k: int) -> np.ndarray:
+        """√ of the tracking-weight factor of each node for the window at step ``k``.
+
+        1 with the oracle. A predicted window (hold, decay) fades as ``exp(−t/τ)``
+        with ``τ = preview_confidence_time + age``, ``age`` the time the reference has
+        been steady (no channel moving faster than :data:`STEADY_RATE`): a reference
+        that has held for a while is expected to hold on (braking, a turn); one that
+        keeps changing is trusted only near term (a lane change).
+        """
+        tau0 = self.config.mpc.preview_confidence_time
+        if self.config.mpc.preview is Preview.ORACLE or not np.isfinite(tau0):
+            return np.ones(self._t_nodes.size)
+        dt = self.problem.stage.dt
+        n = self._u_ref.shape[0]
+        k = min(k, n - 1)
+        lag = max(1, round(STEADY_WINDOW / dt))
+        if k >= lag:
+            rate = np.abs(self._u_ref[k] - self._u_ref[k - lag]) / (lag * dt)
+            moving = bool(np.any(rate > STEADY_RATE))
+        else:
+            moving = False
+        self._steady_age = 0.0 if moving else self._steady_age + dt
+        return np.exp(-self._t_nodes / (2.0 * (tau0 + self._steady_age)))
 
     def reset(self, state: PlatformState) -> None:
         stage = self.problem.stage
@@ -139,6 +171,7 @@ class MpcController:
         self._plan: tuple[np.ndarray, np.ndarray] | None = None
         self._plan_age = 0  # steps since that plan was computed
         self._failures = 0  # unusable solves in a row
+        self._steady_age = 0.0  # [s] how long the reference has been steady (_trust)
         self._started = False  # a solve has been accepted (the start-up is over)
         self.last_solution: SolveResult | None = None
 
@@ -185,7 +218,7 @@ class MpcController:
         L = pr.layouts
         x0 = self.state_vector(state)
         y_ref, w_ref = self.preview.window(k)
-        p = pr.pack_parameters(x0, y_ref, w_ref, a_start=state.a_G)
+        p = pr.pack_parameters(x0, y_ref, w_ref, a_start=state.a_G, confidence=self._trust(k))
         start_up = self._w is None and not self._started
         if self._w is None:
             w0 = pr.initial_guess(x0)
