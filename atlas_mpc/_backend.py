@@ -35,7 +35,16 @@ def cross(a: Any, b: Any) -> Any:
     """Cross product of two 3-vectors."""
     if is_symbolic(a, b):
         return ca.cross(_col(a), _col(b))
-    return np.cross(np.asarray(a, dtype=float).reshape(3), np.asarray(b, dtype=float).reshape(3))
+    a1, a2, a3 = np.asarray(a, dtype=float).reshape(3)
+    b1, b2, b3 = np.asarray(b, dtype=float).reshape(3)
+    return np.array([a2 * b3 - a3 * b2, a3 * b1 - a1 * b3, a1 * b2 - a2 * b1])
+
+
+def solve(A: np.ndarray, b: Any) -> Any:
+    """``A⁻¹ b`` for a constant NumPy matrix ``A`` and a NumPy or CasADi ``b``."""
+    if is_symbolic(b):
+        return ca.mtimes(ca.DM(np.linalg.inv(A)), b)
+    return np.linalg.solve(A, np.asarray(b, dtype=float))
 
 
 def dot(a: Any, b: Any) -> Any:

@@ -1,7 +1,11 @@
 """The motion-cueing optimal control problem, built once as inspectable data.
 
-Model (one stage of length ``dt``)
-----------------------------------
+Model (one stage of length ``h_k``)
+-----------------------------------
+The shooting grid has ``N`` intervals of whole control periods, the first one period
+long, the later ones growing to ``mpc.dt`` (:attr:`~atlas_mpc.config.MpcParams.intervals`,
+docs/design.md §10); each distinct length has its own stage model.
+
 State ``x`` (:mod:`atlas_mpc.layout`, 22 states, 31 with the gantry): sphere attitude
 quaternion ``q`` (B → G), body rates ``Ω_B`` [rad/s], with the gantry the sphere
 centre's position ``p`` [m] and velocity ``v`` [m/s] (G), the vestibular-model states
@@ -11,7 +15,7 @@ couple only one stage's state and input). Input ``u = [τ (3), a (3), s (2)]``: 
 torques, gantry acceleration [m/s², G] (with the gantry) and the slacks of the soft
 tilt-rate constraint. Inside the NLP torques are scaled by ``τ_max`` (``τ = τ_max ũ``).
 
-* Sphere: RK4 (``rk4_substeps`` per stage) on ``[q, Ω_B]`` with ``τ`` held, then
+* Sphere: RK4 (``rk4_substeps`` per stage, per 0.1 s of it) on ``[q, Ω_B]`` with ``τ`` held, then
   ``q ← q/‖q‖`` (keeps the quaternion on the unit sphere; no drift).
 * Gantry: the exact double integrator with ``a`` held (docs/design.md §8).
 * Vestibular: exact zero-order-hold discretisation, ``x_v⁺ = A x_v + B [f_B, Ω_B]``,
@@ -39,15 +43,18 @@ that stage's path constraints:
 * variable bounds: ``|τ_i| ≤ (1 − m) τ_max``, ``|a_i| ≤ (1 − m) a_max,i`` and, from
   stage 1 on, ``|p_i| ≤ (1 − m) stroke_i``, ``|v_i| ≤ (1 − m) v_max,i``.
 
-Cost: ``Σ_k w_f‖f̂_k − f̂ref_k‖² + w_ω‖ω̂_k − ω̂ref_k‖² + w_r‖Ω_B,k − ω_ref,k‖² +
-w_p‖p_k‖² + w_v‖v_k‖² + w_τ‖τ_k‖² + w_τ̇‖(τ_k − τ_prev,k)/dt‖² + w_a‖a_k‖² +
-w_j‖(a_k − a_prev,k)/dt‖² + w_s‖s_k‖²`` over k = 0 … N (input terms to N − 1): the
+Cost: ``Σ_k (h_k / 0.05 s) [c_k (w_f‖f̂_k − f̂ref_k‖² + w_ω‖ω̂_k − ω̂ref_k‖² +
+w_r‖Ω_B,k − ω_ref,k‖²) + w_p‖p_k‖² + w_v‖v_k‖² + w_τ‖τ_k‖² + w_τ̇‖(τ_k − τ_prev,k)/h_k‖² +
+w_a‖a_k‖² + w_j‖(a_k − a_prev,k)/h_k‖² + w_s‖s_k‖²]`` over k = 0 … N (input terms to
+N − 1; node N weighted like the last interval): a Riemann sum of the cost integral. The
 ``w_r`` term is a washout on the raw rate error, ``w_p``, ``w_v`` the gantry's washout
-toward the centre, ``w_j`` its jerk.
+toward the centre, ``w_j`` its jerk; ``c_k`` (a parameter, 1 for a known future) the
+trust in the reference window at node k.
 
-Parameters ``p = [x̂_0 (nx), ŷref (6 × (N+1)), ω_ref (3 × (N+1)), √weights]`` and, with
-the gantry, ``a_start`` (3): the measured (lagged) gantry acceleration, where the first
-interval's servo transition starts (``a_prev`` is the last command, for the jerk).
+Parameters ``p = [x̂_0 (nx), ŷref (6 × (N+1)), ω_ref (3 × (N+1)), √weights]``, with
+the gantry ``a_start`` (3): the measured (lagged) gantry acceleration, where the first
+interval's servo transition starts (``a_prev`` is the last command, for the jerk), and
+``√c`` (N+1), the trust in the window per node.
 """
 
 from __future__ import annotations

@@ -123,6 +123,13 @@ class MpcController:
         # its tracking terms fade with exp(−t/τ) over the horizon (weights, so √ here)
         self._u_ref = u_ref
         self._t_nodes = self.problem.stage.dt * self.problem.node_periods  # [s]
+        L = self.problem.layouts
+        buf, self._vi_eval = self.problem.stage.vestibular_input.buffer()
+        self._vi_x, self._vi_c, self._vi_u = np.zeros(L.nx), np.zeros(L.c.size), np.zeros(6)
+        buf.set_arg(0, memoryview(self._vi_x))
+        buf.set_arg(1, memoryview(self._vi_c))
+        buf.set_res(0, memoryview(self._vi_u))
+        self._vi_buffer = buf  # kept alive with the arrays it points to
         self.reset(PlatformState())
 
     def _trust(self, k: int) -> np.ndarray:
@@ -193,8 +200,9 @@ class MpcController:
         L = stage.layouts
         if self._last is not None:
             x_prev, c_prev = self._last
-            u_v = np.asarray(stage.vestibular_input(x_prev, c_prev)).ravel()
-            self._x_v = stage.vestibular.A @ self._x_v + stage.vestibular.B @ u_v
+            self._vi_x[:], self._vi_c[:] = x_prev, c_prev
+            self._vi_eval()  # stage.vestibular_input into self._vi_u, without conversions
+            self._x_v = stage.vestibular.A @ self._x_v + stage.vestibular.B @ self._vi_u
         parts = {
             "q": state.q / np.linalg.norm(state.q),
             "omega": state.omega_B,

@@ -110,6 +110,7 @@ class SafetyCheck:
         self._K_exact = np.linalg.inv(self.model.geometry.jacobian("exact"))  # ω = K Ω_G
         self.wheel_speed_limit = (1.0 - self.margin) * self.params.wheel_speed_max
         self.gantry = config.gantry if config.gantry.enabled else None
+        self._force_map = normal_force_map(self.params, self.model.geometry)
         if self.gantry is not None:
             k = 1.0 - self.margin
             self.stroke = k * self.gantry.stroke_G
@@ -124,7 +125,8 @@ class SafetyCheck:
         R = quat_to_rotation(q)
         KR = self._K_exact @ R
         lam0 = np.asarray(self.model.forward_dynamics(q, omega_B, np.zeros(3)), float).ravel()
-        lam1 = np.asarray(self.model.forward_dynamics(q, omega_B, tau), float).ravel()
+        # Λ is affine in τ: Λ(τ) − Λ(0) = I⁻¹ Rᵀ J⁻ᵀ τ (eq 18–21)
+        lam1 = lam0 + self.model.forward_dynamics(q, np.zeros(3), tau)
         a = KR @ omega_B + self.dt * KR @ lam0
         b = self.dt * KR @ (lam1 - lam0)
         W = self.wheel_speed_limit
@@ -215,7 +217,12 @@ class SafetyCheck:
         ends = [a_cmd] if self.gantry is None else [a_cmd, a_now]
         return min(
             feasible_torque_scale(
-                self.params, self.model.geometry, tau, margin=self.margin, accel_centre_G=a
+                self.params,
+                self.model.geometry,
+                tau,
+                margin=self.margin,
+                accel_centre_G=a,
+                force_map=self._force_map,
             )
             for a in ends
         )

@@ -103,6 +103,7 @@ def feasible_torque_scale(
     tau: Any,
     margin: float = 0.0,
     accel_centre_G: Any = None,
+    force_map: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
 ) -> float:
     """Largest ``s ∈ [0, 1]`` such that ``s τ`` meets every torque limit (NumPy).
 
@@ -111,9 +112,10 @@ def feasible_torque_scale(
     in ``s`` (``N(sτ) = N0 + G_a a_c + s G τ``). With the centre still, ``s = 0`` is
     feasible by construction of :class:`~atlas_mpc.config.PlatformParams`; with a
     centre acceleration that alone breaks the contact limit, 0 is returned.
+    ``force_map`` is :func:`normal_force_map` of ``(p, g)`` when the caller has it.
     """
     tau = np.asarray(tau, dtype=float)
-    N0, G_tau, G_acc = normal_force_map(p, g)
+    N0, G_tau, G_acc = normal_force_map(p, g) if force_map is None else force_map
     if accel_centre_G is not None:
         N0 = N0 + G_acc @ np.asarray(accel_centre_G, dtype=float)
         if np.any(N0 < p.normal_force_min):

@@ -21,7 +21,7 @@ from atlas_mpc.rotations import quat_derivative, quat_to_rotation
 def euler_rigid_body(inertia_B: np.ndarray, omega_B: Any, moment_B: Any) -> Any:
     """Angular acceleration ``Λ_B = I_B⁻¹ (M_B − Ω_B × I_B Ω_B)`` (eq 20) [rad/s²]."""
     gyro = B.cross(omega_B, B.mtimes(inertia_B, omega_B))
-    return B.mtimes(np.linalg.inv(inertia_B), moment_B - gyro)
+    return B.solve(inertia_B, moment_B - gyro)
 
 
 def euler_moment(inertia_B: np.ndarray, omega_B: Any, alpha_B: Any) -> Any:
@@ -36,7 +36,7 @@ def wheel_torques_from_moment(J: np.ndarray, moment_G: Any) -> Any:
 
 def moment_from_wheel_torques(J: np.ndarray, tau: Any) -> Any:
     """``M_G = J⁻ᵀ τ`` (inverse of eq 21) [N·m]."""
-    return B.mtimes(np.linalg.inv(J).T, tau)
+    return B.solve(J.T, tau)
 
 
 def inverse_dynamics(
