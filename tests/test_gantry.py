@@ -11,7 +11,14 @@ import pytest
 from helpers import fast_config, inject_solver_fault
 from scipy.integrate import solve_ivp
 
-from atlas_mpc.config import GRAVITY, Config, ConfigError, GantryParams, config_from_dict
+from atlas_mpc.config import (
+    GRAVITY,
+    Config,
+    ConfigError,
+    GantryParams,
+    SolverParams,
+    config_from_dict,
+)
 from atlas_mpc.controllers.base import PlatformState
 from atlas_mpc.controllers.mpc import MpcController
 from atlas_mpc.controllers.safety import SafetyCheck
@@ -127,9 +134,11 @@ def test_recoverability_is_the_stopping_distance():
 
 def test_gantry_disabled_gives_the_sphere_only_controller_unchanged():
     """`[gantry] enabled = false` is the 3-DOF controller as it was before the gantry:
-    the same E on the braking profile to 1e-6."""
+    the same E on the braking profile to 1e-6 (with the QP solver of then, hpipm)."""
     cfg = dataclasses.replace(
-        fast_config(10, **WEIGHTS_BEFORE_GANTRY), gantry=GantryParams(enabled=False)
+        fast_config(10, **WEIGHTS_BEFORE_GANTRY),
+        gantry=GantryParams(enabled=False),
+        solver=SolverParams(qp_solver="hpipm"),
     )
     prof = _braking_profile()
     m = run_metrics(simulate(cfg, prof, MpcController(cfg, prof)), cfg)
