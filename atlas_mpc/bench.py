@@ -45,8 +45,9 @@ class BenchRow:
     over_budget: int
     setup_s: float  # controller construction (including compilation or cache load)
     n_steps: int
-    #: where a step's time goes (median over steps, ms): QP-data evaluation, QP solve,
-    #: everything else in the controller step; and hpipm iterations (median). rti only.
+    #: where a step's time goes (median over steps, ms): QP-data evaluation,
+    #: condensing, QP solve, everything else in the controller step; and QP iterations
+    #: (median). rti only.
     breakdown: dict | None = None
 
 

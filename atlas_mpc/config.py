@@ -387,9 +387,11 @@ class MpcParams:
     spinning after a manoeuvre).
     """
 
-    # Defaults from the recorded 6-DOF sweep in reports/tuning (trial 27 of 40, NSGA-II over
-    # the perception, washout and gantry weights at N = 50 on three hard car/aircraft
-    # profiles; rule min-E), 4 significant digits; the torque weights from the 3-DOF sweep.
+    # Weights from the recorded 6-DOF sweep in reports/tuning (trial 27 of 40, NSGA-II over
+    # the perception, washout and gantry weights on the then uniform 0.05 s grid, N = 50,
+    # three hard car/aircraft profiles; rule min-E), 4 significant digits; the torque
+    # weights from the 3-DOF sweep. The cost is a Riemann sum with weights per 0.05 s of
+    # horizon (ocp.COST_INTERVAL), so they carry over to the graded grid.
     # the time grid (docs/design.md §10): the controller steps every control period; the
     # shooting intervals are 0.01, 0.02, 0.04, 0.08, 0.16 and then 0.2 s, 16 in all (2.51 s)
     control_period: float = 0.01  # the controller's, the plant's and the command files' step [s]
@@ -546,8 +548,8 @@ class MpcParams:
         return self.control_period * sum(self.interval_periods)
 
 
-#: Solver presets: ``rti``, the real-time default (one Gauss–Newton QP per step on
-#: hpipm, compiled QP data); ``ipopt``, the fully converged reference.
+#: Solver presets: ``rti``, the real-time default (one Gauss–Newton QP per step,
+#: compiled QP data); ``ipopt``, the fully converged reference.
 SOLVERS = ("rti", "ipopt")
 #: QP solvers of the ``rti`` preset: ``daqp``, the condensed dense QP by an active-set
 #: method (atlas_mpc.condensing); ``hpipm``, the sparse OCP-structured interior point.
@@ -563,7 +565,7 @@ class SolverParams:
     name : str
         Preset, one of :data:`SOLVERS`.
     max_iter : int
-        IPOPT iterations, or hpipm iterations per QP (``rti``).
+        IPOPT iterations, or QP iterations per QP (``rti``: DAQP's or hpipm's).
     tol : float
         IPOPT tolerance, or hpipm stationarity tolerance.
     sqp_iterations : int

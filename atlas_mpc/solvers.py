@@ -172,7 +172,9 @@ QP_FEASIBILITY_TOL = 1e-6
 
 
 class RtiSolver:
-    """SQP real-time iteration: Gauss–Newton QPs solved by hpipm with the OCP structure.
+    """SQP real-time iteration: Gauss–Newton QPs, condensed and solved by DAQP
+    (:mod:`atlas_mpc.condensing`, ``params.qp_solver = "daqp"``) or solved sparse by
+    hpipm with the OCP structure (``"hpipm"``).
 
     Each call linearises the NLP at the (shifted) previous solution and solves
 

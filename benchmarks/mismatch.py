@@ -6,7 +6,7 @@ assumes the nominal contact.
 
 Prints a Markdown table: per profile and mismatch case, E, plant-side violations and
 the peak utilisation of the true skid limit, for both controllers. Default profiles:
-the four of reports/bundled. Default configuration otherwise (rti, N = 50).
+the four of reports/bundled. Default configuration otherwise (rti, 100 Hz, N = 16).
 """
 
 from __future__ import annotations
