@@ -167,7 +167,24 @@ class CondensedQp:
         self._zero = np.zeros(N * nu)
         self._diag = np.diag_indices(N * nu)
         self._dyn_flat = self.dyn_rows.ravel()
-        self._Tx0 = np.zeros((nx, N * nu))
+        # each stage's state rows are contiguous in w (ocp.build_problem adds them so)
+        starts = pr.x_index[:, 0]
+        if not np.all(pr.x_index == starts[:, None] + np.arange(nx)):
+            raise ValueError("the states of a stage must be contiguous in w")
+        self._x_rows = [slice(int(a), int(a) + nx) for a in starts]
+        # residual rows by stage (contiguous, in stage order) and the inputs they see
+        rs = np.asarray(pr.residual_stage)
+        if np.any(np.diff(rs) < 0):
+            raise ValueError("the residual must be ordered by stage")
+        self._res_blocks = [
+            (
+                int(np.searchsorted(rs, k)),
+                int(np.searchsorted(rs, k, side="right")),
+                min((k + 1) * nu, N * nu),
+            )
+            for k in range(N + 1)
+        ]
+        self._H = np.zeros((N * nu, N * nu), order="F")
         # T (n_w × N n_u): the input rows are the identity blocks, set once
         self._T = np.zeros((n_w, N * nu))
         for k in range(N):
@@ -207,21 +224,25 @@ class CondensedQp:
         # the initial rows read Δx_0 = lbg − g. T's input rows are constant (set once).
         T, t = self._T, self._t
         c_all = g[self._dyn_flat] - lbg[self._dyn_flat]
-        tx = lbg[self.init_rows] - g[self.init_rows]
-        Tx = self._Tx0
+        xs = self._x_rows
+        t[xs[0]] = lbg[self.init_rows] - g[self.init_rows]
         for k in range(N):
-            xi = pr.x_index[k]
-            T[xi], t[xi] = Tx, tx
-            Tx = Ax[k] @ Tx
-            Tx[:, k * nu : (k + 1) * nu] += Bu[k]
-            tx = Ax[k] @ tx + c_all[k * nx : (k + 1) * nx]
-        T[pr.x_index[N]], t[pr.x_index[N]] = Tx, tx
+            # Δx_{k+1} depends on Δu_0 … Δu_k only: the columns beyond stay zero
+            c0, c1 = k * nu, (k + 1) * nu
+            np.matmul(Ax[k], T[xs[k], :c0], out=T[xs[k + 1], :c0])
+            T[xs[k + 1], c0:c1] = Bu[k]
+            t[xs[k + 1]] = Ax[k] @ t[xs[k]] + c_all[k * nx : (k + 1) * nx]
         # cost: H = 2 R_cᵀ R_c + ρ I (upper triangle, BLAS syrk), q = 2 R_cᵀ r_c
         Jr = self._jr
         Jr.data[:] = jr_nz
         Rc = Jr @ T
         rc = r + Jr @ t
-        H = _blas.dsyrk(2.0, Rc.T, trans=0)  # Rc.T is Fortran-ordered: no copy
+        # H = 2 Σ_k R_kᵀ R_k with R_k stage k's rows of R_c, which see only the inputs
+        # up to stage k: each adds to the leading block (upper triangles, BLAS syrk)
+        H = self._H
+        H[:] = 0.0
+        for r0, r1, c in self._res_blocks:
+            H[:c, :c] += _blas.dsyrk(2.0, Rc[r0:r1, :c].T, trans=0)
         H[self._diag] += self.rho
         q = 2.0 * (Rc.T @ rc)
         # constraints: path rows and bounded states (rows without a finite bound left
