@@ -565,7 +565,12 @@ class SolverParams:
     name : str
         Preset, one of :data:`SOLVERS`.
     max_iter : int
-        IPOPT iterations, or QP iterations per QP (``rti``: DAQP's or hpipm's).
+        IPOPT iterations.
+    qp_max_iter : int
+        Iterations per QP of ``rti`` (DAQP's active-set or hpipm's interior-point
+        iterations). A warm-started DAQP takes 1–10 on the bundled profiles, a cold one
+        about 50, and more than 100 where the active set changes wholesale (the 4.4 g
+        f16 pull-up).
     tol : float
         IPOPT tolerance, or hpipm stationarity tolerance.
     sqp_iterations : int
@@ -604,6 +609,7 @@ class SolverParams:
     report_cost: bool = False
     qp_tol: float = 1e-4
     qp_solver: str = "daqp"
+    qp_max_iter: int = 1000
 
     def __post_init__(self) -> None:
         if self.name not in SOLVERS:
@@ -612,7 +618,7 @@ class SolverParams:
                 field="solver.name",
                 value=self.name,
             )
-        for key in ("max_iter", "sqp_iterations"):
+        for key in ("max_iter", "sqp_iterations", "qp_max_iter"):
             v = getattr(self, key)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ConfigError("must be a positive integer", field=f"solver.{key}", value=v)
@@ -631,10 +637,11 @@ class SolverParams:
                 field="solver.linear_solver",
                 value=self.linear_solver,
             )
-        if self.max_iter > 100_000:
-            raise ConfigError(
-                "must be at most 100000", field="solver.max_iter", value=self.max_iter
-            )
+        for key in ("max_iter", "qp_max_iter"):
+            if getattr(self, key) > 100_000:
+                raise ConfigError(
+                    "must be at most 100000", field=f"solver.{key}", value=getattr(self, key)
+                )
         if self.sqp_iterations > 1000:
             raise ConfigError(
                 "must be at most 1000", field="solver.sqp_iterations", value=self.sqp_iterations

@@ -17,8 +17,10 @@ contact (``N_k ≤ 0``) transmits nothing. Motors saturate at ``τ_max``.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
-from collections.abc import Callable
+import gc
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -197,6 +199,24 @@ class SimulationResult:
         return self.t.size
 
 
+@contextlib.contextmanager
+def _collection_between_steps(every: int = 50) -> Iterator[Callable[[int], None]]:
+    """Automatic garbage collection off for the loop; ``collect(k)`` collects the young
+    generations every ``every`` steps at a point the caller chooses."""
+    enabled = gc.isenabled()
+    gc.disable()
+
+    def collect(k: int) -> None:
+        if k % every == every - 1:
+            gc.collect(1)
+
+    try:
+        yield collect
+    finally:
+        if enabled:
+            gc.enable()
+
+
 def simulate(
     config: Config,
     profile: Profile,
@@ -258,37 +278,41 @@ def simulate(
     flags = {k: np.zeros(n, dtype=bool) for k in ("success", "fallback", "limited", "over_budget")}
     skid, sat = np.zeros((n, 3), dtype=bool), np.zeros((n, 3), dtype=bool)
     status: list[str] = []
-    for k in range(n):
-        st = PlatformState.from_vector(x)
-        q[k], out["omega_B"][k] = st.q, st.omega_B
-        out["gantry_p"][k], out["gantry_v"][k], out["gantry_a"][k] = st.p_G, st.v_G, st.a_G
-        if commands is None:
-            cs = controller.step(k, st)
-            tau_cmd, a_cmd = cs.tau, cs.accel_G
-            step_ms[k], iters[k] = cs.step_time_ms, cs.iterations
-            flags["success"][k], flags["fallback"][k], flags["limited"][k] = (
-                cs.success,
-                cs.fallback,
-                cs.limited,
-            )
-            flags["over_budget"][k] = cs.over_budget
-            status.append(cs.status)
-        else:
-            tau_cmd, a_cmd = commands[k, 0:3], commands[k, 3:6]
-            flags["success"][k] = True
-            status.append("replay")
-        if plant.gantry is None:
-            a_cmd = np.zeros(3)
-        tr = plant.traction(tau_cmd, st.a_G)
-        alpha_B = plant.model.forward_dynamics(st.q, st.omega_B, tr.tau)
-        out["tau_cmd"][k], out["tau_applied"][k], out["normal"][k] = tau_cmd, tr.tau, tr.normal
-        out["gantry_a_cmd"][k] = a_cmd
-        out["wheel_speeds"][k] = plant.model.wheel_speeds_from_body_rate(st.q, st.omega_B)
-        out["f_B"][k] = plant.model.specific_force_head(st.q, st.omega_B, alpha_B, st.a_G)
-        skid[k], sat[k] = tr.skidding, tr.saturated
-        x = plant.step(x, tr.tau, dt, a_cmd)
-        if progress is not None:
-            progress(k + 1, n)
+    # the collector runs between steps, in the plant's part of the loop, never inside a
+    # controller step (a collection there is a few ms of jitter in a 10 ms loop)
+    with _collection_between_steps() as collect:
+        for k in range(n):
+            st = PlatformState.from_vector(x)
+            q[k], out["omega_B"][k] = st.q, st.omega_B
+            out["gantry_p"][k], out["gantry_v"][k], out["gantry_a"][k] = st.p_G, st.v_G, st.a_G
+            if commands is None:
+                cs = controller.step(k, st)
+                tau_cmd, a_cmd = cs.tau, cs.accel_G
+                step_ms[k], iters[k] = cs.step_time_ms, cs.iterations
+                flags["success"][k], flags["fallback"][k], flags["limited"][k] = (
+                    cs.success,
+                    cs.fallback,
+                    cs.limited,
+                )
+                flags["over_budget"][k] = cs.over_budget
+                status.append(cs.status)
+            else:
+                tau_cmd, a_cmd = commands[k, 0:3], commands[k, 3:6]
+                flags["success"][k] = True
+                status.append("replay")
+            if plant.gantry is None:
+                a_cmd = np.zeros(3)
+            tr = plant.traction(tau_cmd, st.a_G)
+            alpha_B = plant.model.forward_dynamics(st.q, st.omega_B, tr.tau)
+            out["tau_cmd"][k], out["tau_applied"][k], out["normal"][k] = tau_cmd, tr.tau, tr.normal
+            out["gantry_a_cmd"][k] = a_cmd
+            out["wheel_speeds"][k] = plant.model.wheel_speeds_from_body_rate(st.q, st.omega_B)
+            out["f_B"][k] = plant.model.specific_force_head(st.q, st.omega_B, alpha_B, st.a_G)
+            skid[k], sat[k] = tr.skidding, tr.saturated
+            x = plant.step(x, tr.tau, dt, a_cmd)
+            if progress is not None:
+                progress(k + 1, n)
+            collect(k)
     return SimulationResult(
         t=profile.t.copy(),
         q=q,

@@ -210,7 +210,7 @@ class RtiSolver:
                 ["Jr", "r", "A", "g", "f"],
             )
             self._condensed = CondensedQp(
-                problem, Jr.sparsity(), Ag.sparsity(), params.regularisation, params.max_iter
+                problem, Jr.sparsity(), Ag.sparsity(), params.regularisation, params.qp_max_iter
             )
         else:
             H = 2 * ca.mtimes(Jr.T, Jr) + params.regularisation * ca.SX.eye(w.numel())
@@ -254,7 +254,7 @@ class RtiSolver:
             # absolute tolerances: the relative ones are never met on this scaling
             "hpipm": {
                 "mode": "speed_abs",
-                "iter_max": params.max_iter,
+                "iter_max": params.qp_max_iter,
                 "warm_start": 1,
                 **{f"res_{r}_max": params.qp_tol for r in "gbdm"},  # see SolverParams
             },

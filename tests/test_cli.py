@@ -106,7 +106,7 @@ def test_cue_baseline_controllers(tmp_path):
 
     from atlas_mpc.profilegen.writer import write_profile_csv
 
-    prof = roll_step_profile(duration=2.5, rate=0.5)
+    prof = roll_step_profile(duration=3.0, rate=0.5)
     path = write_profile_csv(
         tmp_path / "p.csv", prof.t, prof.f_ref, prof.omega_ref, {"source": "synthetic"}
     )

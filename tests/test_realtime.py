@@ -114,7 +114,7 @@ def test_condensed_qp_step_equals_the_sparse_one_with_active_limits():
     p = pr.pack_parameters(x0, y_ref, w_ref)
     w = ctrl._w.copy()
     w[pr.x_index[0]] = p[: pr.layouts.nx]
-    tight = dict(compile=False, max_iter=1000)
+    tight = dict(compile=False, qp_max_iter=1000)
     sparse = RtiSolver(pr, SolverParams(qp_solver="hpipm", **tight))
     dense = RtiSolver(pr, SolverParams(qp_solver="daqp", **tight))
     H, q, A, g, _ = sparse._qp_data(w, p)
