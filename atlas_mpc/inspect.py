@@ -38,6 +38,10 @@ def platform_summary(config: Config) -> dict[str, Any]:
         "contact_limited_horizontal_acceleration": float(
             np.min(contact_limited_acceleration(p, g)[:, 0:2])
         ),
+        # the controller's time grid (docs/design.md §10) [s]
+        "control_period": config.mpc.control_period,
+        "shooting_intervals": list(config.mpc.intervals),
+        "horizon": config.mpc.horizon,
     }
 
 
@@ -117,5 +121,13 @@ def format_summary(summary: dict[str, Any]) -> str:
     lines.append(
         "  contact-limited horizontal acceleration (worst direction, N = N_min, τ = 0): "
         f"{summary['contact_limited_horizontal_acceleration']:.2f} m/s²"
+    )
+    h = summary["shooting_intervals"]
+    lines.append("\nController time grid (docs/design.md §10)")
+    lines.append(f"  control_period         {summary['control_period']:g} s")
+    lines.append(
+        f"  shooting intervals     {len(h)}: "
+        + ", ".join(f"{x:g}" for x in dict.fromkeys(h))
+        + f" s … (horizon {summary['horizon']:.2f} s)"
     )
     return "\n".join(lines)

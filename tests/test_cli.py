@@ -30,6 +30,9 @@ def test_inspect_json(capsys):
     np.testing.assert_allclose(data["static_skid_torque_limit"], 192.0, atol=0.1)
     assert data["platform"]["alpha"] == np.deg2rad(40.0)
     np.testing.assert_allclose(np.linalg.norm(data["drive_axes"], axis=1), 1.0)
+    # the controller's time grid: 100 Hz, the intervals sum to the horizon
+    assert data["control_period"] == 0.01 and data["shooting_intervals"][0] == 0.01
+    assert abs(sum(data["shooting_intervals"]) - data["horizon"]) < 1e-9
 
 
 def test_inspect_text_and_bad_config(tmp_path):
