@@ -22,6 +22,7 @@ import warnings
 from pathlib import Path
 
 import casadi as ca
+import numpy as np
 
 #: -O1 compiles the full-model QP data in about 75 s (gcc, 2 cores) and runs it
 #: about 2.3× faster than CasADi's virtual machine; -O2/-O3 compile much longer.
@@ -84,3 +85,29 @@ def compiled(fn: ca.Function, flags: tuple[str, ...] = DEFAULT_FLAGS) -> ca.Func
             shutil.copyfile(tmp_lib, staged)
             os.replace(staged, lib)  # atomic: concurrent runs never load a partial file
     return ca.external(fn.name(), str(lib))
+
+
+class BufferedFunction:
+    """``fn`` evaluated in place: inputs copied into preallocated NumPy arrays, outputs
+    written into others (CasADi's ``Function.buffer``), without the DM conversions of a
+    plain call, for functions called every control period.
+
+    Calling it returns the output arrays, which the next call overwrites; inputs and
+    outputs are the functions' nonzeros, as flat vectors.
+    """
+
+    def __init__(self, fn: ca.Function) -> None:
+        self.fn = fn
+        self._buffer, self._eval = fn.buffer()
+        self._args = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
+        self._res = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
+        for i, a in enumerate(self._args):
+            self._buffer.set_arg(i, memoryview(a))
+        for i, r in enumerate(self._res):
+            self._buffer.set_res(i, memoryview(r))
+
+    def __call__(self, *args: np.ndarray) -> list[np.ndarray]:
+        for dst, src in zip(self._args, args, strict=True):
+            dst[:] = np.ravel(src)
+        self._eval()
+        return self._res

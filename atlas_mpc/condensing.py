@@ -25,8 +25,10 @@ costs a few iterations.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
+import daqp
 import numpy as np
 import scipy.sparse as sp
 from scipy.linalg import blas as _blas
@@ -103,7 +105,6 @@ class CondensedQp:
         regularisation: float,
         max_iter: int,
     ) -> None:
-        import daqp  # noqa: F401  (fail here, at construction, if it is missing)
 
         pr = problem
         self.problem = pr
@@ -115,7 +116,6 @@ class CondensedQp:
         self.n_w = n_w
         self._jr = _csc_from_casadi(jr_sparsity)
         A = _csc_from_casadi(a_sparsity)
-        self._a = A
         dyn = pr.g_groups["dynamics"]
         # gap rows of stage k, in state order (stage-by-stage construction in ocp.py)
         self.dyn_rows = dyn.reshape(N, nx)
@@ -205,10 +205,6 @@ class CondensedQp:
         time_limit_s: float = 0.0,
     ) -> DenseQpResult:
         """The step of the QP linearised at ``w`` (QP data as nonzeros of ``J_r``, ``A``)."""
-        import time
-
-        import daqp
-
         t0 = time.perf_counter()
         pr, N, nx, nu = self.problem, self.N, self.nx, self.nu
         nU = N * nu

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from atlas_mpc.codegen import BufferedFunction, compiled
 from atlas_mpc.config import SolverParams
 from atlas_mpc.errors import ConfigError
 from atlas_mpc.ocp import MpcProblem
@@ -190,8 +191,6 @@ class RtiSolver:
     """
 
     def __init__(self, problem: MpcProblem, params: SolverParams) -> None:
-        from atlas_mpc.codegen import compiled
-
         self.problem = problem
         self.params = params
         w, p, r, g = problem.w, problem.p, problem.residual, problem.g
@@ -224,15 +223,8 @@ class RtiSolver:
         self._qp_data = compiled(qp_data) if params.compile else qp_data
         self.compiled = self._qp_data is not qp_data
         if self.dense:
-            # zero-copy evaluation into preallocated arrays (no DM conversions per step)
-            fn = self._qp_data
-            self._buf, self._eval = fn.buffer()
-            self._arg = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
-            self._res = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
-            for i, a in enumerate(self._arg):
-                self._buf.set_arg(i, memoryview(a))
-            for i, r in enumerate(self._res):
-                self._buf.set_res(i, memoryview(r))
+            # evaluated into preallocated arrays: no DM conversions per step
+            self._qp_data_buffered = BufferedFunction(self._qp_data)
         #: Per-call profile (appended by :meth:`solve`): QP-data evaluation, condensing
         #: (daqp only) and QP solve wall times [s] and QP iterations, summed over the
         #: call's SQP steps.
@@ -278,78 +270,48 @@ class RtiSolver:
         regardless of the time budget: the real-time iteration needs a converged
         point to start from.
         """
-        if self.dense:
-            return self._solve_dense(p, w0, cold=lam_g0 is None)
         pr = self.problem
         cold = lam_g0 is None
-        qp = self._qp_cold if cold else self._qp
         iterations = self.params.sqp_iterations
         if cold:
             iterations = max(COLD_SQP_ITERATIONS, iterations)
+            if self.dense:
+                self._condensed.reset()
         t0 = time.perf_counter()
         budget = self.params.time_budget_ms / 1e3
         w = np.asarray(w0, float).copy()
         lam_g = np.zeros(pr.g.numel()) if lam_g0 is None else lam_g0
         lam_w = np.zeros(w.size) if lam_w0 is None else lam_w0
         status, done, cost = "not started", 0, float("nan")
-        t_data = t_qp = 0.0
+        t_data = t_cond = t_qp = 0.0
         qp_iters = 0
+        qp_step = self._daqp_step if self.dense else self._hpipm_step
         try:
             for _ in range(iterations):
-                ta = time.perf_counter()
-                H, q, A, g, _f = self._qp_data(w, p)
-                g = np.asarray(g).ravel()
-                tb = time.perf_counter()
-                sol = qp(
-                    h=H,
-                    g=q,
-                    a=A,
-                    lba=pr.lbg - g,
-                    uba=pr.ubg - g,
-                    lbx=pr.lbw - w,
-                    ubx=pr.ubw - w,
-                    x0=np.zeros(w.size),
-                    lam_a0=lam_g,
-                    lam_x0=lam_w,
-                )
-                t_data += tb - ta
-                t_qp += time.perf_counter() - tb
-                stats = qp.stats()
-                qp_iters += int(stats.get("iter_count", 0) or 0)
-                qp_ok = bool(stats.get("success", False))
-                status = f"hpipm status {stats.get('return_status', 'unknown')}"
-                dw = np.asarray(sol["x"]).ravel()
-                if not np.all(np.isfinite(dw)):
-                    status = "non-finite QP step"
+                left = budget - (time.perf_counter() - t0)
+                step = qp_step(w, p, lam_g, lam_w, cold, left)
+                t_data += step.data_s
+                t_cond += step.condense_s
+                t_qp += step.qp_s
+                qp_iters += step.iterations
+                status = step.status
+                if step.dw is None:
                     break
-                if not qp_ok:
-                    # hpipm's iteration limit: its iterate is used if it satisfies the
-                    # linearised constraints (the best available iterate)
-                    Adw = A.sparse() @ dw
-                    viol = max(
-                        float(np.max(np.maximum(pr.lbw - w - dw, dw - pr.ubw + w))),
-                        float(np.max(np.maximum(pr.lbg - g - Adw, Adw - pr.ubg + g))),
-                    )
-                    if viol > QP_FEASIBILITY_TOL:
-                        status += " (QP failed; the last full SQP step is the result)"
-                        break
-                    status += f" (iteration limit, QP-feasible to {viol:.1e})"
-                w = w + dw
-                lam_g = np.asarray(sol["lam_a"]).ravel()
-                lam_w = np.asarray(sol["lam_x"]).ravel()
+                w = w + step.dw
+                lam_g, lam_w = step.lam_g, step.lam_w
                 done += 1
                 elapsed = time.perf_counter() - t0
-                if cold and float(np.max(np.abs(dw))) < COLD_STEP_TOL:
+                if cold and float(np.max(np.abs(step.dw))) < COLD_STEP_TOL:
                     break
                 if not cold and done < iterations and elapsed * (done + 1) / done > budget:
                     status += " (stopped: another iteration would exceed the time budget)"
                     break
-            if done:
-                cost = float(self._qp_data(w, p)[4]) if self.params.report_cost else float("nan")
+            if done and self.params.report_cost:
+                cost = self._cost(w, p)
         except RuntimeError as exc:
             status = f"exception: {exc}"
         self.profile["qp_data_s"].append(t_data)
-        self.profile["condense_s"].append(0.0)
+        self.profile["condense_s"].append(t_cond)
         self.profile["qp_s"].append(t_qp)
         self.profile["qp_iterations"].append(qp_iters)
         return SolveResult(
@@ -363,67 +325,110 @@ class RtiSolver:
             solve_time_s=time.perf_counter() - t0,
         )
 
-    def _solve_dense(self, p: np.ndarray, w0: np.ndarray, cold: bool) -> SolveResult:
-        """The SQP steps of :meth:`solve` with the condensed QP solved by DAQP
-        (:mod:`atlas_mpc.condensing`). Multipliers are DAQP's own, kept between calls
-        as its warm start; the NLP-sized ones returned are zeros."""
+    def _hpipm_step(
+        self,
+        w: np.ndarray,
+        p: np.ndarray,
+        lam_g: np.ndarray,
+        lam_w: np.ndarray,
+        cold: bool,
+        budget_left_s: float,
+    ) -> _QpStep:
+        """One sparse QP at ``w``, solved by hpipm with the OCP structure."""
         pr = self.problem
-        iterations = self.params.sqp_iterations
-        if cold:
-            iterations = max(COLD_SQP_ITERATIONS, iterations)
-            self._condensed.reset()
-        t0 = time.perf_counter()
-        budget = self.params.time_budget_ms / 1e3
-        w = np.asarray(w0, float).copy()
-        status, done, cost = "not started", 0, float("nan")
-        t_data = t_cond = t_qp = 0.0
-        qp_iters = 0
-        try:
-            for _ in range(iterations):
-                ta = time.perf_counter()
-                self._arg[0][:], self._arg[1][:] = w, p
-                self._eval()
-                jr_nz, r, a_nz, g = self._res[:4]
-                t_data += time.perf_counter() - ta
-                left = budget - (time.perf_counter() - t0)
-                limit = left if (not cold and math.isfinite(budget) and left > 0) else 0.0
-                res = self._condensed.solve(jr_nz, r, a_nz, g, w, time_limit_s=limit)
-                t_cond += res.condense_s
-                t_qp += res.solve_s
-                qp_iters += res.iterations
-                status = res.status
-                if not res.success:
-                    self._condensed.reset()
-                    status += " (QP failed; the last full SQP step is the result)"
-                    break
-                w = w + res.dw
-                done += 1
-                elapsed = time.perf_counter() - t0
-                if cold and float(np.max(np.abs(res.dw))) < COLD_STEP_TOL:
-                    break
-                if not cold and done < iterations and elapsed * (done + 1) / done > budget:
-                    status += " (stopped: another iteration would exceed the time budget)"
-                    break
-            if done and self.params.report_cost:
-                self._arg[0][:], self._arg[1][:] = w, p
-                self._eval()
-                cost = float(self._res[4][0])
-        except RuntimeError as exc:
-            status = f"exception: {exc}"
-        self.profile["qp_data_s"].append(t_data)
-        self.profile["condense_s"].append(t_cond)
-        self.profile["qp_s"].append(t_qp)
-        self.profile["qp_iterations"].append(qp_iters)
-        return SolveResult(
-            w=w,
-            lam_g=np.zeros(pr.g.numel()),
-            lam_w=np.zeros(w.size),
-            cost=cost,
-            success=done > 0,
-            status=status,
-            iterations=done,
-            solve_time_s=time.perf_counter() - t0,
+        qp = self._qp_cold if cold else self._qp
+        ta = time.perf_counter()
+        H, q, A, g, _f = self._qp_data(w, p)
+        g = np.asarray(g).ravel()
+        tb = time.perf_counter()
+        sol = qp(
+            h=H,
+            g=q,
+            a=A,
+            lba=pr.lbg - g,
+            uba=pr.ubg - g,
+            lbx=pr.lbw - w,
+            ubx=pr.ubw - w,
+            x0=np.zeros(w.size),
+            lam_a0=lam_g,
+            lam_x0=lam_w,
         )
+        times = {"data_s": tb - ta, "qp_s": time.perf_counter() - tb}
+        stats = qp.stats()
+        iters = int(stats.get("iter_count", 0) or 0)
+        status = f"hpipm status {stats.get('return_status', 'unknown')}"
+        dw = np.asarray(sol["x"]).ravel()
+        if not np.all(np.isfinite(dw)):
+            return _QpStep(None, lam_g, lam_w, "non-finite QP step", iters, **times)
+        if not stats.get("success", False):
+            # hpipm's iteration limit: its iterate is used if it satisfies the
+            # linearised constraints (the best available iterate)
+            Adw = A.sparse() @ dw
+            viol = max(
+                float(np.max(np.maximum(pr.lbw - w - dw, dw - pr.ubw + w))),
+                float(np.max(np.maximum(pr.lbg - g - Adw, Adw - pr.ubg + g))),
+            )
+            if viol > QP_FEASIBILITY_TOL:
+                status += " (QP failed; the last full SQP step is the result)"
+                return _QpStep(None, lam_g, lam_w, status, iters, **times)
+            status += f" (iteration limit, QP-feasible to {viol:.1e})"
+        lam_g = np.asarray(sol["lam_a"]).ravel()
+        lam_w = np.asarray(sol["lam_x"]).ravel()
+        return _QpStep(dw, lam_g, lam_w, status, iters, **times)
+
+    def _daqp_step(
+        self,
+        w: np.ndarray,
+        p: np.ndarray,
+        lam_g: np.ndarray,
+        lam_w: np.ndarray,
+        cold: bool,
+        budget_left_s: float,
+    ) -> _QpStep:
+        """One condensed QP at ``w``, solved by DAQP (:mod:`atlas_mpc.condensing`).
+        DAQP keeps its own multipliers as its warm start; the NLP-sized ones pass
+        through unchanged."""
+        ta = time.perf_counter()
+        jr_nz, r, a_nz, g, _f = self._qp_data_buffered(w, p)
+        data_s = time.perf_counter() - ta
+        finite_budget = math.isfinite(budget_left_s) and budget_left_s > 0
+        limit = budget_left_s if (not cold and finite_budget) else 0.0
+        res = self._condensed.solve(jr_nz, r, a_nz, g, w, time_limit_s=limit)
+        status = res.status
+        if not res.success:
+            self._condensed.reset()
+            status += " (QP failed; the last full SQP step is the result)"
+        return _QpStep(
+            res.dw if res.success else None,
+            lam_g,
+            lam_w,
+            status,
+            res.iterations,
+            data_s=data_s,
+            condense_s=res.condense_s,
+            qp_s=res.solve_s,
+        )
+
+    def _cost(self, w: np.ndarray, p: np.ndarray) -> float:
+        """The NLP cost ``‖r‖²`` at ``w``."""
+        if self.dense:
+            return float(self._qp_data_buffered(w, p)[4][0])
+        return float(self._qp_data(w, p)[4])
+
+
+@dataclass(frozen=True)
+class _QpStep:
+    """One SQP iteration's QP: the step (None: no usable step), multipliers, status,
+    QP iterations and wall times [s]."""
+
+    dw: np.ndarray | None
+    lam_g: np.ndarray
+    lam_w: np.ndarray
+    status: str
+    iterations: int
+    data_s: float
+    qp_s: float
+    condense_s: float = 0.0
 
 
 def make_solver(problem: MpcProblem, params: SolverParams) -> NlpSolver | RtiSolver:

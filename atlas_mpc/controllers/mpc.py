@@ -21,11 +21,13 @@ Per step ``k``:
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass
 
 import numpy as np
 
+from atlas_mpc.codegen import BufferedFunction
 from atlas_mpc.config import Config, Preview
 from atlas_mpc.controllers.base import ControlStep, PlatformState
 from atlas_mpc.controllers.safety import SafeCommand, SafetyCheck
@@ -89,6 +91,7 @@ class ReferencePreview:
         return y, u_seq[:, 3:6].copy()
 
 
+@functools.cache
 def _keep_temporaries_on_the_heap() -> None:
     """Ask glibc's allocator to serve large blocks from the heap and keep freed memory.
 
@@ -109,6 +112,23 @@ def _keep_temporaries_on_the_heap() -> None:
     mallopt(M_MMAP_THRESHOLD, 64 << 20)
     mallopt(M_TRIM_THRESHOLD, 256 << 20)
     mallopt(M_TOP_PAD, 64 << 20)
+
+
+def _steady_age(u_ref: np.ndarray, dt: float) -> np.ndarray:
+    """How long the reference has been steady at each step [s], from the past alone (a
+    real-time loop knows as much): reset where a channel moved faster than
+    :data:`STEADY_RATE` over the last :data:`STEADY_WINDOW`, one period longer at each
+    steady step."""
+    lag = max(1, round(STEADY_WINDOW / dt))
+    moving = np.zeros(u_ref.shape[0], dtype=bool)
+    rate = np.abs(u_ref[lag:] - u_ref[:-lag]) / (lag * dt)
+    moving[lag:] = np.any(rate > STEADY_RATE, axis=1)
+    age = np.empty(u_ref.shape[0])
+    a = 0.0
+    for k, m in enumerate(moving):
+        a = 0.0 if m else a + dt
+        age[k] = a
+    return age
 
 
 class MpcController:
@@ -144,15 +164,10 @@ class MpcController:
         self.safety = SafetyCheck(config)
         # a predicted window (hold, decay) is trusted less the further ahead it reaches:
         # its tracking terms fade with exp(−t/τ) over the horizon (weights, so √ here)
-        self._u_ref = u_ref
         self._t_nodes = self.problem.stage.dt * self.problem.node_periods  # [s]
-        L = self.problem.layouts
-        buf, self._vi_eval = self.problem.stage.vestibular_input.buffer()
-        self._vi_x, self._vi_c, self._vi_u = np.zeros(L.nx), np.zeros(L.c.size), np.zeros(6)
-        buf.set_arg(0, memoryview(self._vi_x))
-        buf.set_arg(1, memoryview(self._vi_c))
-        buf.set_res(0, memoryview(self._vi_u))
-        self._vi_buffer = buf  # kept alive with the arrays it points to
+        self._steady_age = _steady_age(u_ref, self.problem.stage.dt)
+        # the estimator's vestibular input, evaluated in place every step
+        self._vestibular_input = BufferedFunction(self.problem.stage.vestibular_input)
         self.reset(PlatformState())
 
     def _trust(self, k: int) -> np.ndarray:
@@ -167,17 +182,8 @@ class MpcController:
         tau0 = self.config.mpc.preview_confidence_time
         if self.config.mpc.preview is Preview.ORACLE or not np.isfinite(tau0):
             return np.ones(self._t_nodes.size)
-        dt = self.problem.stage.dt
-        n = self._u_ref.shape[0]
-        k = min(k, n - 1)
-        lag = max(1, round(STEADY_WINDOW / dt))
-        if k >= lag:
-            rate = np.abs(self._u_ref[k] - self._u_ref[k - lag]) / (lag * dt)
-            moving = bool(np.any(rate > STEADY_RATE))
-        else:
-            moving = False
-        self._steady_age = 0.0 if moving else self._steady_age + dt
-        return np.exp(-self._t_nodes / (2.0 * (tau0 + self._steady_age)))
+        age = self._steady_age[min(k, self._steady_age.size - 1)]
+        return np.exp(-self._t_nodes / (2.0 * (tau0 + age)))
 
     def reset(self, state: PlatformState) -> None:
         stage = self.problem.stage
@@ -201,7 +207,6 @@ class MpcController:
         self._plan: tuple[np.ndarray, np.ndarray] | None = None
         self._plan_age = 0  # steps since that plan was computed
         self._failures = 0  # unusable solves in a row
-        self._steady_age = 0.0  # [s] how long the reference has been steady (_trust)
         self._started = False  # a solve has been accepted (the start-up is over)
         self.last_solution: SolveResult | None = None
 
@@ -223,9 +228,8 @@ class MpcController:
         L = stage.layouts
         if self._last is not None:
             x_prev, c_prev = self._last
-            self._vi_x[:], self._vi_c[:] = x_prev, c_prev
-            self._vi_eval()  # stage.vestibular_input into self._vi_u, without conversions
-            self._x_v = stage.vestibular.A @ self._x_v + stage.vestibular.B @ self._vi_u
+            (u_v,) = self._vestibular_input(x_prev, c_prev)
+            self._x_v = stage.vestibular.A @ self._x_v + stage.vestibular.B @ u_v
         parts = {
             "q": state.q / np.linalg.norm(state.q),
             "omega": state.omega_B,
