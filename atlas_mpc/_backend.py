@@ -18,7 +18,10 @@ _CA_TYPES = (ca.SX, ca.MX, ca.DM)
 
 def is_symbolic(*values: Any) -> bool:
     """True when any value is a CasADi matrix (symbolic or numeric DM)."""
-    return any(isinstance(v, _CA_TYPES) for v in values)
+    for v in values:  # a plain loop: this runs on every model call of the plant
+        if isinstance(v, _CA_TYPES):
+            return True
+    return False
 
 
 def mtimes(A: Any, b: Any) -> Any:

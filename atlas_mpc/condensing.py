@@ -17,8 +17,8 @@ into the Gauss–Newton cost ``‖r + J_r Δw‖²`` and the path constraints
 subject to the condensed path rows ``A_p T``, the rows of ``T`` for the states with a
 finite bound, and the input bounds as simple bounds. Only bounds that exist are
 declared: a row with both bounds infinite is left out. With ``N`` stages of ``n_x``
-states and ``n_u`` inputs the dense QP has ``N n_u`` variables (128 on the default
-problem against 655 in the sparse one). DAQP is a dual active-set solver and takes the
+states and ``n_u`` inputs the dense QP has ``N n_u`` variables (96 on the default
+problem against 623 in the sparse one). DAQP is a dual active-set solver and takes the
 previous step's multipliers as its start, so a step whose active set does not change
 costs a few iterations.
 """
@@ -155,36 +155,54 @@ class CondensedQp:
         ok = (stage_of_col[cols[other]] == k_r[other] + 1) & ~is_u[cols[other]]
         if not np.all(ok):
             raise ValueError("the gap constraints couple more than two stages")
-        # path rows and the state rows with a finite bound, as sparse row blocks
-        self._a_path, self._a_path_nz = _row_subset(A, self.path_rows)
+        # the rows the condensed QP needs, as one sparse matrix S = [J_r; A_c; E_x]:
+        # the residual's Jacobian, the path rows with a finite bound and a selection of
+        # the states with a finite bound (the bounds are constants of the problem, so
+        # which rows exist is fixed). One product S T gives R_c and the constraint
+        # rows C together.
         lbw, ubw = pr.lbw, pr.ubw
         u_all = pr.u_index.ravel()
+        self.u_all = u_all
+        path = self.path_rows
+        path = path[np.isfinite(pr.lbg[path]) | np.isfinite(pr.ubg[path])]
+        self.path_rows = path
         x_bounded = np.setdiff1d(np.nonzero(np.isfinite(lbw) | np.isfinite(ubw))[0], u_all)
         self.x_bounded = x_bounded
-        self.u_all = u_all
+        a_path, a_path_nz = _row_subset(A, path)
+        n_r = self._jr.shape[0]
+        self.n_r = n_r
+        jr_csr = self._jr.tocsr()  # the nonzero order changes: keep the map
+        jr_pos = _csr_positions(self._jr, jr_csr)
+        e_x = sp.csr_matrix(
+            (np.ones(x_bounded.size), x_bounded, np.arange(x_bounded.size + 1)),
+            shape=(x_bounded.size, n_w),
+        )
+        self._S = sp.vstack([jr_csr, a_path, e_x], format="csr")
+        # S's data = [J_r nonzeros (reordered), A's path nonzeros, ones], in that order
+        n_jr, n_ap = jr_pos.size, a_path_nz.size
+        if self._S.nnz != n_jr + n_ap + x_bounded.size:
+            raise ValueError("unexpected sparse layout")
+        self._s_jr = jr_pos
+        self._s_ap = a_path_nz
+        self._s_data = self._S.data
+        self._s_data[n_jr + n_ap :] = 1.0
+        self._n_jr, self._n_ap = n_jr, n_ap
+        # constant parts of the constraint rows' bounds: lo = lo_const − [g; w] − S t
+        self._lo_const = np.concatenate([pr.lbg[path], lbw[x_bounded]])
+        self._hi_const = np.concatenate([pr.ubg[path], ubw[x_bounded]])
+        self._lo_u, self._hi_u = lbw[u_all], ubw[u_all]
         self._dual: np.ndarray | None = None
         self._eye = np.eye(N * nu)
         self._zero = np.zeros(N * nu)
         self._diag = np.diag_indices(N * nu)
         self._dyn_flat = self.dyn_rows.ravel()
+        n_c = path.size + x_bounded.size
+        self._sense = np.zeros(n_c + N * nu, dtype=np.int32)
         # each stage's state rows are contiguous in w (ocp.build_problem adds them so)
         starts = pr.x_index[:, 0]
         if not np.all(pr.x_index == starts[:, None] + np.arange(nx)):
             raise ValueError("the states of a stage must be contiguous in w")
         self._x_rows = [slice(int(a), int(a) + nx) for a in starts]
-        # residual rows by stage (contiguous, in stage order) and the inputs they see
-        rs = np.asarray(pr.residual_stage)
-        if np.any(np.diff(rs) < 0):
-            raise ValueError("the residual must be ordered by stage")
-        self._res_blocks = [
-            (
-                int(np.searchsorted(rs, k)),
-                int(np.searchsorted(rs, k, side="right")),
-                min((k + 1) * nu, N * nu),
-            )
-            for k in range(N + 1)
-        ]
-        self._H = np.zeros((N * nu, N * nu), order="F")
         # T (n_w × N n_u): the input rows are the identity blocks, set once
         self._T = np.zeros((n_w, N * nu))
         for k in range(N):
@@ -214,7 +232,7 @@ class CondensedQp:
         Bu = np.zeros(N * nx * nu)
         Bu[self._bu_flat] = a_nz[self._bu_nz]
         Bu = Bu.reshape(N, nx, nu)
-        lbg, ubg = pr.lbg, pr.ubg
+        lbg = pr.lbg
         # forward recursion: the gap rows read A_k Δx_k + B_k Δu_k − Δx_{k+1} = lbg − g
         # (an equality), so Δx_{k+1} = A_k Δx_k + B_k Δu_k + c_k with c_k = g − lbg;
         # the initial rows read Δx_0 = lbg − g. T's input rows are constant (set once).
@@ -228,37 +246,30 @@ class CondensedQp:
             np.matmul(Ax[k], T[xs[k], :c0], out=T[xs[k + 1], :c0])
             T[xs[k + 1], c0:c1] = Bu[k]
             t[xs[k + 1]] = Ax[k] @ t[xs[k]] + c_all[k * nx : (k + 1) * nx]
-        # cost: H = 2 R_cᵀ R_c + ρ I (upper triangle, BLAS syrk), q = 2 R_cᵀ r_c
-        Jr = self._jr
-        Jr.data[:] = jr_nz
-        Rc = Jr @ T
-        rc = r + Jr @ t
-        # H = 2 Σ_k R_kᵀ R_k with R_k stage k's rows of R_c, which see only the inputs
-        # up to stage k: each adds to the leading block (upper triangles, BLAS syrk)
-        H = self._H
-        H[:] = 0.0
-        for r0, r1, c in self._res_blocks:
-            H[:c, :c] += _blas.dsyrk(2.0, Rc[r0:r1, :c].T, trans=0)
+        # R_c = J_r T, r_c = r + J_r t and the constraint rows C = [A_c T; T_x] with
+        # their offsets, from one sparse product of S = [J_r; A_c; E_x]
+        S, d = self._S, self._s_data
+        d[: self._n_jr] = jr_nz[self._s_jr]
+        d[self._n_jr : self._n_jr + self._n_ap] = a_nz[self._s_ap]
+        P = S @ T
+        off = S @ t
+        n_r = self.n_r
+        Rc, C = P[:n_r], P[n_r:]
+        rc = r + off[:n_r]
+        # cost: H = 2 R_cᵀ R_c + ρ I (upper triangle, one BLAS syrk), q = 2 R_cᵀ r_c
+        H = _blas.dsyrk(2.0, Rc.T, trans=0)
         H[self._diag] += self.rho
         q = 2.0 * (Rc.T @ rc)
-        # constraints: path rows and bounded states (rows without a finite bound left
-        # out), then the input bounds
-        Ap = self._a_path
-        Ap.data[:] = a_nz[self._a_path_nz]
-        xb = self.x_bounded
-        C = np.vstack([Ap @ T, T[xb]])
-        off = np.concatenate([Ap @ t, t[xb]])
-        lo = np.concatenate([lbg[self.path_rows] - g[self.path_rows], pr.lbw[xb] - w[xb]]) - off
-        hi = np.concatenate([ubg[self.path_rows] - g[self.path_rows], pr.ubw[xb] - w[xb]]) - off
-        keep = np.isfinite(lo) | np.isfinite(hi)
-        C, lo, hi = C[keep], lo[keep], hi[keep]
+        gw = np.concatenate([g[self.path_rows], w[self.x_bounded]]) + off[n_r:]
+        lo = self._lo_const - gw
+        hi = self._hi_const - gw
         ua = self.u_all
-        lo_u, hi_u = pr.lbw[ua] - w[ua], pr.ubw[ua] - w[ua]
+        lo_u, hi_u = self._lo_u - w[ua], self._hi_u - w[ua]
         # least-distance form: with H = UᵀU (Cholesky) and v = U ΔU + U⁻ᵀ q the cost is
         # ½‖v‖² (+ const) and ΔU = U⁻¹ v − H⁻¹ q; every row (the input bounds included)
         # becomes a general row of M = [C; I] U⁻¹. LAPACK/BLAS do the factorisation and
         # the triangular products; DAQP's own setup of an identity Hessian is trivial.
-        U, info_chol = _lapack.dpotrf(H, lower=0, clean=1)
+        U, info_chol = _lapack.dpotrf(H, lower=0, clean=1, overwrite_a=1)
         if info_chol != 0:
             return DenseQpResult(
                 np.zeros(self.n_w),
@@ -280,7 +291,8 @@ class CondensedQp:
         np.clip(blower, -_DAQP_INF, _DAQP_INF, out=blower)
         np.clip(bupper, -_DAQP_INF, _DAQP_INF, out=bupper)
         t1 = time.perf_counter()
-        sense = np.zeros(blower.size, dtype=np.int32)
+        sense = self._sense
+        sense[:] = 0
         kw = {"iter_limit": self.max_iter}
         if time_limit_s > 0:
             kw["time_limit"] = time_limit_s
@@ -318,6 +330,16 @@ def _coo(M: sp.csc_matrix) -> tuple[np.ndarray, np.ndarray]:
     """Row and column of every stored nonzero, in storage order."""
     cols = np.repeat(np.arange(M.shape[1]), np.diff(M.indptr))
     return M.indices.copy(), cols
+
+
+def _csr_positions(csc: sp.csc_matrix, csr: sp.csr_matrix) -> np.ndarray:
+    """For each stored entry of ``csr`` (the same matrix as ``csc``), in order, its
+    position among ``csc``'s nonzeros."""
+    r, c = _coo(csc)
+    order = np.lexsort((c, r))  # CSR order: by row, then column
+    if not (np.array_equal(csr.indices, c[order]) and csr.nnz == csc.nnz):
+        raise ValueError("unexpected sparse layout")
+    return order
 
 
 def _row_subset(M: sp.csc_matrix, rows: np.ndarray) -> tuple[sp.csr_matrix, np.ndarray]:

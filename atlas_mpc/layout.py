@@ -14,7 +14,7 @@ state x    ``q`` (4) attitude B → G, ``omega`` (3) body rates [rad/s], with th
            states, ``tau_prev`` (3) previous torques [N·m], and with the gantry
            ``a_prev`` (3) previous acceleration command [m/s², G]
 input u    ``tau`` (3) wheel torques (scaled by τ_max in the NLP), with the gantry
-           ``a`` (3) acceleration command [m/s², G], ``slack`` (2) tilt-rate slacks
+           ``a`` (3) acceleration command [m/s², G]
 control c  the model's physical inputs: ``tau`` (3) [N·m] and, with the gantry,
            ``a`` (3) [m/s²]
 =========  =====================================================================
@@ -135,7 +135,7 @@ def ocp_layouts(gantry: bool, n_vestibular: int = 12) -> OcpLayouts:
             ("a_prev", 3, gantry),
         ]
     )
-    u = _blocks([("tau", 3, True), ("a", 3, gantry), ("slack", 2, True)])
+    u = _blocks([("tau", 3, True), ("a", 3, gantry)])
     c = _blocks([("tau", 3, True), ("a", 3, gantry)])
     return OcpLayouts(x=x, u=u, c=c, gantry=gantry)
 

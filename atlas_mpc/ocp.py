@@ -11,9 +11,9 @@ quaternion ``q`` (B → G), body rates ``Ω_B`` [rad/s], with the gantry the sph
 centre's position ``p`` [m] and velocity ``v`` [m/s] (G), the vestibular-model states
 ``x_v`` (:mod:`atlas_mpc.perception`), the torque of the previous stage ``τ_prev`` and,
 with the gantry, its previous acceleration ``a_prev`` (so that the rate penalties
-couple only one stage's state and input). Input ``u = [τ (3), a (3), s (2)]``: wheel
-torques, gantry acceleration [m/s², G] (with the gantry) and the slacks of the soft
-tilt-rate constraint. Inside the NLP torques are scaled by ``τ_max`` (``τ = τ_max ũ``).
+couple only one stage's state and input). Input ``u = [τ (3), a (3)]``: wheel
+torques and gantry acceleration [m/s², G] (with the gantry). Inside the NLP torques are
+scaled by ``τ_max`` (``τ = τ_max ũ``).
 
 * Sphere: RK4 (``rk4_substeps`` per stage, per 0.1 s of it) on ``[q, Ω_B]`` with ``τ`` held, then
   ``q ← q/‖q‖`` (keeps the quaternion on the unit sphere; no drift).
@@ -39,14 +39,17 @@ that stage's path constraints:
 * wheel speed ``|ω_i| ≤ ω_max`` with ``ω = J⁻¹ R(q) Ω_B`` (stages 1 … N);
 * gantry recoverability (stages 1 … N, the last one included): each axis can stop
   inside its stroke braking at ``a_b`` (:mod:`atlas_mpc.platform.gantry`);
-* soft tilt rate ``|Ω_B,xy − ω_ref,xy| ≤ θ̇_max + s``, ``s ≥ 0``;
 * variable bounds: ``|τ_i| ≤ (1 − m) τ_max``, ``|a_i| ≤ (1 − m) a_max,i`` and, from
   stage 1 on, ``|p_i| ≤ (1 − m) stroke_i``, ``|v_i| ≤ (1 − m) v_max,i``.
 
 Cost: ``Σ_k (h_k / 0.05 s) [c_k (w_f‖f̂_k − f̂ref_k‖² + w_ω‖ω̂_k − ω̂ref_k‖² +
 w_r‖Ω_B,k − ω_ref,k‖²) + w_p‖p_k‖² + w_v‖v_k‖² + w_τ‖τ_k‖² + w_τ̇‖(τ_k − τ_prev,k)/h_k‖² +
-w_a‖a_k‖² + w_j‖(a_k − a_prev,k)/h_k‖² + w_s‖s_k‖²]`` over k = 0 … N (input terms to
-N − 1; node N weighted like the last interval): a Riemann sum of the cost integral. The
+w_a‖a_k‖² + w_j‖(a_k − a_prev,k)/h_k‖² + w_s‖d(Ω_B,xy,k − ω_ref,xy,k)‖²]`` over
+k = 0 … N (input terms to N − 1; node N weighted like the last interval): a Riemann sum
+of the cost integral. ``d(e) = max(0, |e| − θ̇_max)`` per axis is the soft tilt-rate
+limit: the false roll/pitch rate beyond the perception threshold (the slack ``s`` of
+``|e| ≤ θ̇_max + s``, ``s ≥ 0`` with ``w_s s²`` in the cost, eliminated in closed form,
+docs/design.md §10). The
 ``w_r`` term is a washout on the raw rate error, ``w_p``, ``w_v`` the gantry's washout
 toward the centre, ``w_j`` its jerk; ``c_k`` (a parameter, 1 for a known future) the
 trust in the reference window at node k.
@@ -224,7 +227,7 @@ class MpcProblem:
         Positions of each stage's input in ``w`` (order of ``layouts.u``).
     g_groups : dict[str, ndarray]
         Positions in ``g`` of each constraint family (``initial``, ``dynamics``,
-        ``skid``, ``contact``, ``wheel_speed``, ``tilt`` and, with the gantry,
+        ``skid``, ``contact``, ``wheel_speed`` and, with the gantry,
         ``recoverability`` and ``translation_contact``).
     torque_scale : float
         ``τ = torque_scale · ũ`` [N·m] for the NLP's torque variables.
@@ -363,7 +366,7 @@ def build_problem(
     Parameters
     ----------
     constrained
-        ``False`` drops every inequality (skid, contact, wheel speed, tilt rate,
+        ``False`` drops every inequality (skid, contact, wheel speed, the tilt-rate term,
         torque bounds, gantry limits): the unconstrained problem used to cross-check
         against LQ.
     linearised_about_rest
@@ -416,7 +419,6 @@ def build_problem(
             "skid",
             "contact",
             "wheel_speed",
-            "tilt",
             "recoverability",
             "translation_contact",
         )
@@ -459,14 +461,11 @@ def build_problem(
         res_parts.append(expr)
         r_stage.extend([stage_k] * expr.numel())
 
-    # variable bounds: inputs (torque, gantry acceleration, slacks) and, from stage 1 on,
-    # the gantry's stroke and velocity
+    # variable bounds: inputs (torque, gantry acceleration) and, from stage 1 on, the
+    # gantry's stroke and velocity
     u_lo, u_hi = np.full(nu, -np.inf), np.full(nu, np.inf)
     if constrained:
         u_lo[L.u["tau"]], u_hi[L.u["tau"]] = -margin, margin
-        u_lo[L.u["slack"]] = 0.0
-    else:
-        u_lo[L.u["slack"]] = u_hi[L.u["slack"]] = 0.0  # slacks fixed at 0
     x_lo, x_hi = np.full(nx, -np.inf), np.full(nx, np.inf)
     if L.gantry:
         stroke = margin * gan.stroke_G
@@ -495,7 +494,6 @@ def build_problem(
             UK = L.u.unpack(U[k])
             tau = ts * UK["tau"]
             a_c = UK.get("a")
-            slack = UK["slack"]
             ctrl = L.c.concat({"tau": tau, **({"a": a_c} if L.gantry else {})})
             x_index[k + 1] = add_var(X[k + 1], x_lo, x_hi)
             x_next = models[h].F(xk, ctrl)
@@ -504,7 +502,6 @@ def build_problem(
             tau = ca.DM.zeros(3)
             a_c = ca.DM.zeros(3) if L.gantry else None
             ctrl = ca.DM.zeros(L.c.size)
-            slack = None
         # stage cost: weighted least squares, cost = Σ r² (r kept for Gauss–Newton)
         e = stage.Y(xk, ctrl) - p_y[:, k]
         cr = cw * p_conf[k]  # the reference-tracking terms, weighted by the trust in it
@@ -521,7 +518,10 @@ def build_problem(
                 add_res(cw * sw["weight_gantry_acceleration"] * a_c)
                 add_res(cw * sw["weight_gantry_jerk"] * (a_c - XK["a_prev"]) / h)
             if constrained:
-                add_res(cw * sw["weight_tilt_rate"] * slack)
+                # the soft tilt-rate limit, its slack eliminated: d(e) = max(0, |e| − θ̇_max)
+                tilt_err = XK["omega"][0:2] - p_w[0:2, k]
+                excess = ca.fmax(0.0, tilt_err - thr) + ca.fmax(0.0, -tilt_err - thr)
+                add_res(cw * sw["weight_tilt_rate"] * excess)
         if k == 0:  # a path constraint of stage 0, after its gap constraint (fatrop layout)
             add_con(X[0] - p_x0, 0.0, 0.0, "initial")
         if not constrained:
@@ -552,8 +552,6 @@ def build_problem(
                     np.inf,
                     "translation_contact",
                 )
-            tilt_err = XK["omega"][0:2] - p_w[0:2, k]
-            add_con(ca.vertcat(tilt_err - slack, -tilt_err - slack), -np.inf, thr, "tilt")
         if k >= 1:
             R = quat_to_rotation(XK["q"])
             omega_wheels = ca.mtimes(ca.DM(Jinv), ca.mtimes(R, XK["omega"]))

@@ -37,9 +37,15 @@ from atlas_mpc.simulation import Plant, simulate
 
 #: Agreement of closed forms with scipy's adaptive integration.
 INTEGRATION_TOL = 1e-8
-#: E of the sphere-only MPC before the gantry existed (fast_config(10), rti, the 4 s
-#: synthetic 8 m/s² braking from 60 km/h), measured at the commit before the change.
-E_BEFORE_GANTRY = 18.226587117214144
+#: E of the sphere-only MPC before the gantry existed (fast_config(10), the 4 s
+#: synthetic 8 m/s² braking from 60 km/h), IPOPT (converged at every step). Measured at
+#: commit 3cd59ab, the last one with the tilt-rate slack variables, whose rti/hpipm run
+#: still gave the E recorded at the commit before the gantry to 1e-11 (the same NLP).
+E_BEFORE_GANTRY = 18.22885867629575
+#: IPOPT's tolerance makes E reproducible to about 1e-7 on this run.
+IPOPT_E_TOL = 1e-5
+#: The real-time iteration stays this close to the converged E (relative).
+RTI_E_TOL = 2e-3
 #: The defaults of that commit (the 3-DOF sweep's weights).
 WEIGHTS_BEFORE_GANTRY = {
     "weight_specific_force": 37.56,
@@ -133,17 +139,22 @@ def test_recoverability_is_the_stopping_distance():
 
 
 def test_gantry_disabled_gives_the_sphere_only_controller_unchanged():
-    """`[gantry] enabled = false` is the 3-DOF controller as it was before the gantry:
-    the same E on the braking profile to 1e-6 (with the QP solver of then, hpipm)."""
-    cfg = dataclasses.replace(
-        fast_config(10, **WEIGHTS_BEFORE_GANTRY),
-        gantry=GantryParams(enabled=False),
-        solver=SolverParams(qp_solver="hpipm"),
+    """`[gantry] enabled = false` is the 3-DOF problem as it was before the gantry, and
+    eliminating the tilt-rate slack in closed form (docs/design.md §10) left the NLP
+    unchanged: IPOPT's E on the braking profile equals the one recorded with the slack
+    variables; the real-time iteration stays within 0.2 % of it."""
+    base = dataclasses.replace(
+        fast_config(10, **WEIGHTS_BEFORE_GANTRY), gantry=GantryParams(enabled=False)
     )
     prof = _braking_profile()
-    m = run_metrics(simulate(cfg, prof, MpcController(cfg, prof)), cfg)
-    assert m.score.E == pytest.approx(E_BEFORE_GANTRY, abs=1e-6)
-    assert m.peak_workspace_utilisation == 0.0
+    E = {}
+    for name in ("ipopt", "rti"):
+        cfg = dataclasses.replace(base, solver=SolverParams(name=name))
+        m = run_metrics(simulate(cfg, prof, MpcController(cfg, prof)), cfg)
+        assert m.peak_workspace_utilisation == 0.0
+        E[name] = m.score.E
+    assert E["ipopt"] == pytest.approx(E_BEFORE_GANTRY, abs=IPOPT_E_TOL)
+    assert E["rti"] == pytest.approx(E_BEFORE_GANTRY, rel=RTI_E_TOL)
 
 
 def test_gantry_lowers_E_on_braking_and_stays_in_its_limits():

@@ -96,6 +96,38 @@ def test_cost_is_a_riemann_sum_over_the_intervals():
     assert f == pytest.approx(expected, rel=1e-9)
 
 
+def test_tilt_rate_term_is_the_eliminated_slack_in_closed_form():
+    """The soft tilt-rate limit costs w_s Σ_k (h_k / 0.05 s) Σ_xy max(0, |e| − θ̇_max)²
+    over the input stages (e the roll/pitch rate error): the optimum of the slack
+    formulation ``min s² s.t. s ≥ 0, |e| ≤ θ̇_max + s``, in closed form, on both sides
+    of the threshold."""
+    import casadi as ca
+
+    from atlas_mpc.ocp import WEIGHT_NAMES
+
+    cfg = fast_config(6, control_period=0.01, dt=0.04)
+    pr = build_problem(cfg)
+    x0 = rest_state(pr.stage)
+    L = pr.layouts
+    N = pr.horizon_steps
+    y0 = np.asarray(pr.stage.Y(x0, np.zeros(L.c.size))).ravel()
+    rng = np.random.default_rng(3)
+    omega_ref = rng.uniform(-0.2, 0.2, (N + 1, 3))  # [rad/s]; the threshold is 0.052
+    y_ref = np.tile(y0, (N + 1, 1))
+    p = pr.pack_parameters(x0, y_ref, omega_ref)
+    p_off = p.copy()
+    p_off[L.nx + 9 * (N + 1) + WEIGHT_NAMES.index("weight_tilt_rate")] = 0.0
+    f = ca.Function("f", [pr.w, pr.p], [pr.f])
+    w = pr.initial_guess(x0)  # at rest: e = −ω_ref
+    term = float(f(w, p)) - float(f(w, p_off))
+    thr = cfg.perception.tilt_rate_threshold
+    excess = np.maximum(0.0, np.abs(omega_ref[:N, :2]) - thr)
+    assert np.any(excess == 0) and np.any(excess > 0)
+    h = np.asarray(cfg.mpc.intervals)
+    expected = cfg.mpc.weight_tilt_rate * np.sum(h / 0.05 * np.sum(excess**2, axis=1))
+    assert term == pytest.approx(expected, rel=1e-9)
+
+
 def test_shift_moves_the_plan_one_control_period_on():
     """On a graded grid the warm start holds, at every node, the previous plan at that
     node's time one control period later: exact for a plan linear in time; each input is

@@ -111,6 +111,10 @@ class SafetyCheck:
         self.wheel_speed_limit = (1.0 - self.margin) * self.params.wheel_speed_max
         self.gantry = config.gantry if config.gantry.enabled else None
         self._force_map = normal_force_map(self.params, self.model.geometry)
+        # Λ_B(τ) = Λ_B(0) + I_B⁻¹ Rᵀ J⁻ᵀ τ (eq 18–21), its constant factors
+        self._I_B = self.params.inertia_matrix
+        self._I_B_inv = np.linalg.inv(self._I_B)
+        self._J_inv_T = np.linalg.inv(self.model.J.T)
         if self.gantry is not None:
             k = 1.0 - self.margin
             self.stroke = k * self.gantry.stroke_G
@@ -122,13 +126,14 @@ class SafetyCheck:
 
     def _wheel_speed_scale(self, q: np.ndarray, omega_B: np.ndarray, tau: np.ndarray) -> float:
         """Largest ``s ∈ [0, 1]`` keeping ``|ω(t + dt)| ≤ limit`` (``-1``: not even s = 0)."""
+        omega_B = np.asarray(omega_B, float)
         R = quat_to_rotation(q)
         KR = self._K_exact @ R
-        lam0 = np.asarray(self.model.forward_dynamics(q, omega_B, np.zeros(3)), float).ravel()
-        # Λ is affine in τ: Λ(τ) − Λ(0) = I⁻¹ Rᵀ J⁻ᵀ τ (eq 18–21)
-        lam1 = lam0 + self.model.forward_dynamics(q, np.zeros(3), tau)
-        a = KR @ omega_B + self.dt * KR @ lam0
-        b = self.dt * KR @ (lam1 - lam0)
+        # Λ_B(0) = −I_B⁻¹ (Ω_B × I_B Ω_B) (eq 20); Λ_B(τ) − Λ_B(0) = I_B⁻¹ Rᵀ J⁻ᵀ τ (eq 18–21)
+        lam0 = -(self._I_B_inv @ _cross(omega_B, self._I_B @ omega_B))
+        dlam = self._I_B_inv @ (R.T @ (self._J_inv_T @ tau))
+        a = (KR @ (omega_B + self.dt * lam0)).tolist()
+        b = (self.dt * (KR @ dlam)).tolist()
         W = self.wheel_speed_limit
         s = 1.0
         for ai, bi in zip(a, b, strict=True):
@@ -153,10 +158,11 @@ class SafetyCheck:
             return self._gantry_brake(state), "gantry brake"
         reason = ""
         a_req = a.copy()
-        a = np.clip(a, -self.acceleration_max, self.acceleration_max)
+        # (np.minimum/np.maximum: np.clip's overhead is larger than the work here)
+        a = np.minimum(np.maximum(a, -self.acceleration_max), self.acceleration_max)
         z, v = self._augmented(state)
         dt = self.dt
-        a = np.clip(a, (-self.velocity_max - v) / dt, (self.velocity_max - v) / dt)
+        a = np.minimum(np.maximum(a, (-self.velocity_max - v) / dt), (self.velocity_max - v) / dt)
         p1, v1 = double_integrator_step(z, v, a, dt)
         rec = np.asarray(recoverability(p1, v1, self.stroke, self.a_brake)).ravel()
         unrecoverable = (rec[:3] > 1e-9) | (rec[3:] > 1e-9)
@@ -167,7 +173,8 @@ class SafetyCheck:
         a, scaled = self._contact_limited(a)
         if scaled:
             reason = reason or "gantry contact"
-        if not reason and not np.allclose(a, a_req, rtol=LIMIT_CHECK_TOL, atol=1e-12):
+        # np.allclose's test, without its overhead
+        if not reason and np.any(np.abs(a - a_req) > 1e-12 + LIMIT_CHECK_TOL * np.abs(a_req)):
             reason = "gantry limits"
         return a, reason
 
@@ -243,3 +250,10 @@ class SafetyCheck:
             tau = np.zeros(3)
         s = self._torque_scale(tau, a, state.a_G)
         return SafeCommand(tau=s * tau, accel_G=a, limited=True, braked=True, reason=reason)
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a × b`` of two NumPy 3-vectors."""
+    a1, a2, a3 = a.tolist()
+    b1, b2, b3 = b.tolist()
+    return np.array([a2 * b3 - a3 * b2, a3 * b1 - a1 * b3, a1 * b2 - a2 * b1])

@@ -16,6 +16,7 @@ Limits: skid ``|τ_k| ≤ μ r_z N_k``; contact ``N_k ≥ N_min``; motor ``|τ_k
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -90,11 +91,12 @@ def contact_scale(N0: np.ndarray, dN: np.ndarray, normal_force_min: float) -> fl
     """Largest ``s ≥ 0`` with ``N0 + s dN ≥ normal_force_min`` on every wheel (NumPy):
     ``min over dN_i < 0 of (N0_i − N_min)/(−dN_i)``, ``inf`` where no wheel is unloaded
     by the change; negative where a wheel is below the limit already."""
-    N0, dN = np.asarray(N0, dtype=float), np.asarray(dN, dtype=float)
-    falling = dN < 0
-    if not np.any(falling):
-        return float("inf")
-    return float(np.min((N0[falling] - normal_force_min) / -dN[falling]))
+    s = math.inf
+    # a scalar loop on Python floats (three wheels; this runs in every control step)
+    for n, d in zip(np.ravel(N0).tolist(), np.ravel(dN).tolist(), strict=True):
+        if d < 0:
+            s = min(s, (n - normal_force_min) / -d)
+    return float(s)
 
 
 def feasible_torque_scale(
@@ -124,13 +126,13 @@ def feasible_torque_scale(
     k = 1.0 - margin
     mu_r = p.friction_coefficient * p.wheel_radius
     s = contact_scale(N0, dN, p.normal_force_min)  # N0 + s dN ≥ N_min
-    a = np.abs(tau)
-    for i in range(3):
-        if a[i] > 0:
-            s = min(s, k * p.torque_max / a[i])
-        coef = a[i] - k * mu_r * dN[i]  # s coef ≤ k μ r N0_i
+    # scalar loop on Python floats (a few µs; this runs in every control step)
+    for a_i, dN_i, N0_i in zip(np.abs(tau).tolist(), dN.tolist(), N0.tolist(), strict=True):
+        if a_i > 0:
+            s = min(s, k * p.torque_max / a_i)
+        coef = a_i - k * mu_r * dN_i  # s coef ≤ k μ r N0_i
         if coef > 0:
-            s = min(s, k * mu_r * N0[i] / coef)
+            s = min(s, k * mu_r * N0_i / coef)
     return float(max(0.0, min(1.0, s)))
 
 
