@@ -36,6 +36,9 @@ from scipy.linalg import lapack as _lapack
 
 from atlas_mpc.ocp import MpcProblem
 
+#: A row left out of the QP counts as violated beyond this (relative to 1 + its bound).
+FEASIBILITY_TOL = 1e-12
+
 #: Bound magnitude that DAQP reads as "none" (rows without finite bounds are dropped; a
 #: one-sided row gets this on its open side).
 _DAQP_INF = 1e30
@@ -57,6 +60,10 @@ class DenseQpResult:
         Active-set iterations.
     condense_s, solve_s : float
         Wall time of the condensing and of the dense solve [s].
+    rows : int
+        Rows in the last dense QP solved (of :attr:`CondensedQp.n_rows`).
+    rounds : int
+        Dense QPs solved (1 + the re-solves after rows were added).
     """
 
     dw: np.ndarray
@@ -65,6 +72,8 @@ class DenseQpResult:
     iterations: int
     condense_s: float
     solve_s: float
+    rows: int = 0
+    rounds: int = 0
 
 
 _EXITFLAGS = {
@@ -173,31 +182,37 @@ class CondensedQp:
         self.n_r = n_r
         jr_csr = self._jr.tocsr()  # the nonzero order changes: keep the map
         jr_pos = _csr_positions(self._jr, jr_csr)
-        e_x = sp.csr_matrix(
-            (np.ones(x_bounded.size), x_bounded, np.arange(x_bounded.size + 1)),
-            shape=(x_bounded.size, n_w),
+        # the bounded states and every input, as selection rows (T's input rows are
+        # the identity, so their condensed rows are the input bounds)
+        u_bounded = u_all[np.isfinite(lbw[u_all]) | np.isfinite(ubw[u_all])]
+        sel = np.concatenate([x_bounded, u_bounded])
+        e_sel = sp.csr_matrix(
+            (np.ones(sel.size), sel, np.arange(sel.size + 1)), shape=(sel.size, n_w)
         )
-        self._S = sp.vstack([jr_csr, a_path, e_x], format="csr")
+        self._S = sp.vstack([jr_csr, a_path, e_sel], format="csr")
         # S's data = [J_r nonzeros (reordered), A's path nonzeros, ones], in that order
         n_jr, n_ap = jr_pos.size, a_path_nz.size
-        if self._S.nnz != n_jr + n_ap + x_bounded.size:
+        if self._S.nnz != n_jr + n_ap + sel.size:
             raise ValueError("unexpected sparse layout")
         self._s_jr = jr_pos
         self._s_ap = a_path_nz
         self._s_data = self._S.data
         self._s_data[n_jr + n_ap :] = 1.0
         self._n_jr, self._n_ap = n_jr, n_ap
-        # constant parts of the constraint rows' bounds: lo = lo_const − [g; w] − S t
-        self._lo_const = np.concatenate([pr.lbg[path], lbw[x_bounded]])
-        self._hi_const = np.concatenate([pr.ubg[path], ubw[x_bounded]])
-        self._lo_u, self._hi_u = lbw[u_all], ubw[u_all]
+        self._sel = sel
+        # the constraint rows [A_c; E_x; E_u] and their constant bounds:
+        # lo = lo_const − [g_c; w_x; w_u] − S t (likewise hi)
+        self._lo_const = np.concatenate([pr.lbg[path], lbw[sel]])
+        self._hi_const = np.concatenate([pr.ubg[path], ubw[sel]])
+        self.n_rows = path.size + sel.size
+        #: multipliers of every row (zero where a row was left out), the warm start
         self._dual: np.ndarray | None = None
+        #: rows kept from the last solve: its active rows and the rows it had to add
+        self._watch = np.zeros(self.n_rows, dtype=bool)
         self._eye = np.eye(N * nu)
         self._zero = np.zeros(N * nu)
         self._diag = np.diag_indices(N * nu)
         self._dyn_flat = self.dyn_rows.ravel()
-        n_c = path.size + x_bounded.size
-        self._sense = np.zeros(n_c + N * nu, dtype=np.int32)
         # each stage's state rows are contiguous in w (ocp.build_problem adds them so)
         starts = pr.x_index[:, 0]
         if not np.all(pr.x_index == starts[:, None] + np.arange(nx)):
@@ -210,8 +225,10 @@ class CondensedQp:
         self._t = np.zeros(n_w)
 
     def reset(self) -> None:
-        """Forget the dual warm start (after a failure or a restart)."""
+        """Forget the dual warm start and the watched rows (after a failure or a
+        restart)."""
         self._dual = None
+        self._watch[:] = False
 
     def solve(
         self,
@@ -222,10 +239,17 @@ class CondensedQp:
         w: np.ndarray,
         time_limit_s: float = 0.0,
     ) -> DenseQpResult:
-        """The step of the QP linearised at ``w`` (QP data as nonzeros of ``J_r``, ``A``)."""
+        """The step of the QP linearised at ``w`` (QP data as nonzeros of ``J_r``, ``A``).
+
+        Only the rows that can matter enter the dense QP: those active or added at the
+        last solve and those the unconstrained step violates. The solution is then
+        checked against every row; violated rows are added and the QP is solved again
+        from the current multipliers, until none is violated. A QP optimal on a subset
+        of the rows that meets all of them is optimal for all of them, so the step is
+        the full QP's (module docstring).
+        """
         t0 = time.perf_counter()
         pr, N, nx, nu = self.problem, self.N, self.nx, self.nu
-        nU = N * nu
         Ax = np.zeros(N * nx * nx)
         Ax[self._ax_flat] = a_nz[self._ax_nz]
         Ax = Ax.reshape(N, nx, nx)
@@ -246,8 +270,8 @@ class CondensedQp:
             np.matmul(Ax[k], T[xs[k], :c0], out=T[xs[k + 1], :c0])
             T[xs[k + 1], c0:c1] = Bu[k]
             t[xs[k + 1]] = Ax[k] @ t[xs[k]] + c_all[k * nx : (k + 1) * nx]
-        # R_c = J_r T, r_c = r + J_r t and the constraint rows C = [A_c T; T_x] with
-        # their offsets, from one sparse product of S = [J_r; A_c; E_x]
+        # R_c = J_r T, r_c = r + J_r t and the constraint rows C = [A_c T; T_x; I] with
+        # their offsets, from one sparse product of S = [J_r; A_c; E_x; E_u]
         S, d = self._S, self._s_data
         d[: self._n_jr] = jr_nz[self._s_jr]
         d[self._n_jr : self._n_jr + self._n_ap] = a_nz[self._s_ap]
@@ -260,14 +284,12 @@ class CondensedQp:
         H = _blas.dsyrk(2.0, Rc.T, trans=0)
         H[self._diag] += self.rho
         q = 2.0 * (Rc.T @ rc)
-        gw = np.concatenate([g[self.path_rows], w[self.x_bounded]]) + off[n_r:]
+        gw = np.concatenate([g[self.path_rows], w[self._sel]]) + off[n_r:]
         lo = self._lo_const - gw
         hi = self._hi_const - gw
-        ua = self.u_all
-        lo_u, hi_u = self._lo_u - w[ua], self._hi_u - w[ua]
         # least-distance form: with H = UᵀU (Cholesky) and v = U ΔU + U⁻ᵀ q the cost is
-        # ½‖v‖² (+ const) and ΔU = U⁻¹ v − H⁻¹ q; every row (the input bounds included)
-        # becomes a general row of M = [C; I] U⁻¹. LAPACK/BLAS do the factorisation and
+        # ½‖v‖² (+ const) and ΔU = U⁻¹ v − H⁻¹ q; each row becomes a general row of
+        # M = C U⁻¹ with bounds shifted by C H⁻¹ q. LAPACK/BLAS do the factorisation and
         # the triangular products; DAQP's own setup of an identity Hessian is trivial.
         U, info_chol = _lapack.dpotrf(H, lower=0, clean=1, overwrite_a=1)
         if info_chol != 0:
@@ -280,41 +302,76 @@ class CondensedQp:
                 0.0,
             )
         Uinv, _ = _lapack.dtrtri(U, lower=0)
-        x_free = Uinv @ (Uinv.T @ q)  # H⁻¹ q
-        M = np.empty((C.shape[0] + nU, nU))
-        # (C U⁻¹)ᵀ = U⁻ᵀ Cᵀ, with Cᵀ a Fortran-ordered view of C
-        M[: C.shape[0]] = _blas.dtrmm(1.0, Uinv, C.T, side=0, lower=0, trans_a=1).T
-        M[C.shape[0] :] = Uinv
-        shift = np.concatenate([C @ x_free, x_free])
-        blower = np.concatenate([lo, lo_u]) + shift
-        bupper = np.concatenate([hi, hi_u]) + shift
-        np.clip(blower, -_DAQP_INF, _DAQP_INF, out=blower)
-        np.clip(bupper, -_DAQP_INF, _DAQP_INF, out=bupper)
-        t1 = time.perf_counter()
-        sense = self._sense
-        sense[:] = 0
-        kw = {"iter_limit": self.max_iter}
-        if time_limit_s > 0:
-            kw["time_limit"] = time_limit_s
-        if self._dual is not None and self._dual.size == blower.size:
-            kw["dual_start"] = self._dual
-        v, _f, flag, info = daqp.solve(self._eye, self._zero, M, bupper, blower, sense, **kw)
-        t2 = time.perf_counter()
-        flag = int(flag)
-        success = flag in (1, 2) and bool(np.all(np.isfinite(v)))
-        self._dual = np.asarray(info["lam"], float).copy() if success else None
-        if success:
+        x_free = Uinv @ (Uinv.T @ q)  # H⁻¹ q; the unconstrained step is −x_free
+        shift = C @ x_free
+        blower = np.clip(lo + shift, -_DAQP_INF, _DAQP_INF)
+        bupper = np.clip(hi + shift, -_DAQP_INF, _DAQP_INF)
+        # rows the unconstrained step violates (v = 0 outside [blower, bupper]), and
+        # those watched since the last solve
+        watch = self._watch | (blower > 0.0) | (bupper < 0.0)
+        t_cond = time.perf_counter() - t0
+        t_qp = 0.0
+        dual = np.zeros(self.n_rows) if self._dual is None else self._dual
+        added = np.zeros(self.n_rows, dtype=bool)
+        iterations, flag, rounds = 0, 0, 0
+        while True:
+            ta = time.perf_counter()
+            rows = np.flatnonzero(watch)
+            if rows.size == 0:
+                # the unconstrained step violates no row (those it does are watched)
+                flag, dU, dual = 1, -x_free, np.zeros(self.n_rows)
+                break
+            # (C_W U⁻¹)ᵀ = U⁻ᵀ C_Wᵀ
+            M = _blas.dtrmm(1.0, Uinv, C[rows].T, side=0, lower=0, trans_a=1).T
+            tb = time.perf_counter()
+            t_cond += tb - ta
+            kw = {"iter_limit": self.max_iter, "dual_start": dual[rows]}
+            if time_limit_s > 0:
+                left = time_limit_s - (tb - t0)
+                if left <= 0:
+                    flag = -7
+                    break
+                kw["time_limit"] = left
+            sense = np.zeros(rows.size, dtype=np.int32)
+            v, _f, flag, info = daqp.solve(
+                self._eye, self._zero, M, bupper[rows], blower[rows], sense, **kw
+            )
+            flag = int(flag)
+            rounds += 1
+            iterations += int(info.get("iterations", 0))
+            tc = time.perf_counter()
+            t_qp += tc - tb
+            if flag not in (1, 2) or not np.all(np.isfinite(v)):
+                break
+            dual = np.zeros(self.n_rows)
+            dual[rows] = info["lam"]
             dU = Uinv @ np.asarray(v, float) - x_free
+            # every row at the step: a violated one joins the QP, which is solved again
+            cv = C @ dU
+            tol = FEASIBILITY_TOL * (1.0 + np.minimum(np.abs(lo), np.abs(hi)))
+            violated = ((cv < lo - tol) | (cv > hi + tol)) & ~watch
+            t_cond += time.perf_counter() - tc
+            if not np.any(violated):
+                break
+            watch |= violated
+            added |= violated
+        success = flag in (1, 2)
+        if success:
+            self._dual = dual
+            self._watch = (dual != 0.0) | added
             dw = T @ dU + t
         else:
+            self.reset()
             dw = np.zeros(self.n_w)
         return DenseQpResult(
             dw=dw,
             success=success,
             status=f"daqp {_EXITFLAGS.get(flag, f'exit flag {flag}')}",
-            iterations=int(info.get("iterations", 0)),
-            condense_s=t1 - t0,
-            solve_s=t2 - t1,
+            iterations=iterations,
+            condense_s=t_cond,
+            solve_s=t_qp,
+            rows=int(rows.size),
+            rounds=rounds,
         )
 
 
