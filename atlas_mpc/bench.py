@@ -46,8 +46,9 @@ class BenchRow:
     setup_s: float  # controller construction (including compilation or cache load)
     n_steps: int
     #: where a step's time goes (median over steps, ms): QP-data evaluation,
-    #: condensing, QP solve, everything else in the controller step; and QP iterations
-    #: (median). rti only.
+    #: condensing, QP solve, everything else in the controller step; QP iterations
+    #: (median); with daqp the dense QP's rows (median, largest) and the most dense QPs
+    #: one step solved (row screening, atlas_mpc.condensing). rti only.
     breakdown: dict | None = None
 
 
@@ -115,6 +116,10 @@ def bench(
                 "other_ms_p50": float(np.median(st - data_ms - cond_ms - qp_ms)),
                 "qp_iterations_p50": float(np.median(prof["qp_iterations"])),
             }
+            if prof.get("qp_rows"):
+                breakdown["qp_rows_p50"] = float(np.median(prof["qp_rows"]))
+                breakdown["qp_rows_max"] = float(np.max(prof["qp_rows"]))
+                breakdown["qp_rounds_max"] = float(np.max(prof["qp_rounds"]))
         p50 = float(np.percentile(st, 50))
         if ref is None:
             ref = (p50, m.score.E)
@@ -175,4 +180,9 @@ def format_bench(out: dict) -> str:
                 f"solve {b['qp_solve_ms_p50']:.2f} ms ({b['qp_iterations_p50']:.0f} "
                 f"{b['qp_solver']} iterations), rest of the step {b['other_ms_p50']:.2f} ms"
             )
+            if "qp_rows_p50" in b:
+                lines.append(
+                    f"{r.preset} dense QP rows: median {b['qp_rows_p50']:.0f}, largest "
+                    f"{b['qp_rows_max']:.0f}; at most {b['qp_rounds_max']:.0f} solves in a step"
+                )
     return "\n".join(lines)

@@ -21,6 +21,15 @@ states and ``n_u`` inputs the dense QP has ``N n_u`` variables (96 on the defaul
 problem against 623 in the sparse one). DAQP is a dual active-set solver and takes the
 previous step's multipliers as its start, so a step whose active set does not change
 costs a few iterations.
+
+Of the 672 rows only a few dozen bind at a time, so only the rows that can matter enter
+the dense QP (its cost is the rows' products with ``U⁻¹``): the rows active or added at
+the last solve and the rows the unconstrained step violates. The step is then checked
+against every row (``C ΔU``, one matrix–vector product); violated rows join and the QP
+is solved again from the multipliers it has, until none is violated. This is exact: a
+QP's optimum on a subset of its rows that meets all the rows is optimal for all of
+them (leaving rows out can only lower the optimum, and this point attains it with
+every row met).
 """
 
 from __future__ import annotations

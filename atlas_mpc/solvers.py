@@ -233,6 +233,9 @@ class RtiSolver:
             "condense_s": [],
             "qp_s": [],
             "qp_iterations": [],
+            # daqp only: rows in the last dense QP and dense QPs solved (screening)
+            "qp_rows": [],
+            "qp_rounds": [],
         }
         if self.dense:
             return
@@ -284,7 +287,7 @@ class RtiSolver:
         lam_w = np.zeros(w.size) if lam_w0 is None else lam_w0
         status, done, cost = "not started", 0, float("nan")
         t_data = t_cond = t_qp = 0.0
-        qp_iters = 0
+        qp_iters = qp_rows = qp_rounds = 0
         qp_step = self._daqp_step if self.dense else self._hpipm_step
         try:
             for _ in range(iterations):
@@ -294,6 +297,7 @@ class RtiSolver:
                 t_cond += step.condense_s
                 t_qp += step.qp_s
                 qp_iters += step.iterations
+                qp_rows, qp_rounds = step.rows, qp_rounds + step.rounds
                 status = step.status
                 if step.dw is None:
                     break
@@ -314,6 +318,9 @@ class RtiSolver:
         self.profile["condense_s"].append(t_cond)
         self.profile["qp_s"].append(t_qp)
         self.profile["qp_iterations"].append(qp_iters)
+        if self.dense:
+            self.profile["qp_rows"].append(qp_rows)
+            self.profile["qp_rounds"].append(qp_rounds)
         return SolveResult(
             w=w,
             lam_g=lam_g,
@@ -407,6 +414,8 @@ class RtiSolver:
             data_s=data_s,
             condense_s=res.condense_s,
             qp_s=res.solve_s,
+            rows=res.rows,
+            rounds=res.rounds,
         )
 
     def _cost(self, w: np.ndarray, p: np.ndarray) -> float:
@@ -429,6 +438,8 @@ class _QpStep:
     data_s: float
     qp_s: float
     condense_s: float = 0.0
+    rows: int = 0  # rows of the last dense QP (daqp)
+    rounds: int = 0  # dense QPs solved (daqp)
 
 
 def make_solver(problem: MpcProblem, params: SolverParams) -> NlpSolver | RtiSolver:
