@@ -119,7 +119,8 @@ def bench(
             if prof.get("qp_rows"):
                 breakdown["qp_rows_p50"] = float(np.median(prof["qp_rows"]))
                 breakdown["qp_rows_max"] = float(np.max(prof["qp_rows"]))
-                breakdown["qp_rounds_max"] = float(np.max(prof["qp_rounds"]))
+                # after the start-up step (up to 10 SQP iterations, not under the budget)
+                breakdown["qp_rounds_max"] = float(np.max(prof["qp_rounds"][1:] or [0]))
         p50 = float(np.percentile(st, 50))
         if ref is None:
             ref = (p50, m.score.E)
@@ -183,6 +184,7 @@ def format_bench(out: dict) -> str:
             if "qp_rows_p50" in b:
                 lines.append(
                     f"{r.preset} dense QP rows: median {b['qp_rows_p50']:.0f}, largest "
-                    f"{b['qp_rows_max']:.0f}; at most {b['qp_rounds_max']:.0f} solves in a step"
+                    f"{b['qp_rows_max']:.0f}; at most {b['qp_rounds_max']:.0f} solves in a step "
+                    "after start-up"
                 )
     return "\n".join(lines)

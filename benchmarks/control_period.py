@@ -3,10 +3,11 @@ on the same 100 Hz grid.
 
     python benchmarks/control_period.py [PROFILE ...]
 
-The 20 Hz controller is the default configuration with ``control_period = dt = 0.05 s``
-and a uniform grid of 50 intervals. It runs in closed loop at 20 Hz; its commands, each
-held for 0.05 s, are then replayed through the plant at 0.01 s, so that its E is taken
-on the same 100 Hz reference and samples as the 100 Hz controller's. (Its E on its own
+The 20 Hz controller is the default configuration with ``control_period = dt = 0.05 s``,
+a uniform grid of 50 intervals and the weights tuned for it (:data:`WEIGHTS_20HZ`). It
+runs in closed loop at 20 Hz; its commands, each held for 0.05 s, are then replayed
+through the plant at 0.01 s, so that its E is taken on the same 100 Hz reference and
+samples as the 100 Hz controller's. (Its E on its own
 20 Hz grid is printed too.) Default profiles: the four of reports/bundled.
 """
 
@@ -18,6 +19,21 @@ import sys
 from pathlib import Path
 
 import atlas_mpc  # noqa: F401  (first: single-threaded BLAS before NumPy loads)
+
+#: The weights of the 20 Hz controller: the recorded 20 Hz sweep's (reports/tuning/study),
+#: the defaults until the 100 Hz sweep (reports/tuning/study_100hz).
+WEIGHTS_20HZ = {
+    "weight_specific_force": 51.76,
+    "weight_angular_velocity": 1999.0,
+    "weight_torque": 3.571e-8,
+    "weight_torque_rate": 5.405e-8,
+    "weight_tilt_rate": 395.9,
+    "weight_rate_tracking": 2.824,
+    "weight_gantry_position": 6.859,
+    "weight_gantry_velocity": 8.663,
+    "weight_gantry_acceleration": 5.628e-3,
+    "weight_gantry_jerk": 3.691e-2,
+}
 
 PROFILES = (
     "car_braking_emergency.csv",
@@ -44,7 +60,12 @@ def main(argv: list[str] | None = None) -> int:
     slow = dataclasses.replace(
         fast,
         mpc=dataclasses.replace(
-            fast.mpc, control_period=0.05, dt=0.05, grid_growth=1.0, horizon_steps=50
+            fast.mpc,
+            control_period=0.05,
+            dt=0.05,
+            grid_growth=1.0,
+            horizon_steps=50,
+            **WEIGHTS_20HZ,
         ),
     )
     ratio = round(slow.mpc.control_period / fast.mpc.control_period)

@@ -264,7 +264,8 @@ class MpcController:
         self.last_solution = res
         # the first step is the start-up solve (not under the real-time budget)
         over_budget = not start_up and 1e3 * res.solve_time_s > self.config.solver.time_budget_ms
-        usable = res.success and not over_budget and _finite(res)
+        finite = _finite(res)
+        usable = res.success and not over_budget and finite
         if usable:
             taus, accels = pr.unpack(res.w)[1], pr.accelerations(res.w)
             usable = bool(np.all(np.isfinite(taus)) and np.all(np.isfinite(accels)))
@@ -289,7 +290,7 @@ class MpcController:
             tau=safe.tau,
             accel_G=safe.accel_G,
             step_time_ms=1e3 * (time.perf_counter() - t0),
-            success=res.success and _finite(res),
+            success=res.success and finite,
             status=status if not safe.reason else f"{status}; {safe.reason}",
             iterations=res.iterations,
             fallback=not usable,
