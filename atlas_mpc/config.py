@@ -405,18 +405,18 @@ class MpcParams:
     # inf: the prediction is trusted as the future itself
     preview_confidence_time: float = 0.5
     kinematics: str = "exact"
-    weight_specific_force: float = 51.76
+    weight_specific_force: float = 55.08
     weight_angular_velocity: float = 1999.0
     weight_torque: float = 3.571e-8
     weight_torque_rate: float = 5.405e-8
-    weight_tilt_rate: float = 395.9
-    weight_rate_tracking: float = 2.824
+    weight_tilt_rate: float = 342.8
+    weight_rate_tracking: float = 20.99
     # gantry (ignored when gantry.enabled is false): washout of position and velocity
     # toward the centre, acceleration and its rate (jerk)
-    weight_gantry_position: float = 6.859  # [1/m²]
-    weight_gantry_velocity: float = 8.663  # [1/(m/s)²]
-    weight_gantry_acceleration: float = 5.628e-3  # [1/(m/s²)²]
-    weight_gantry_jerk: float = 3.691e-2  # [1/(m/s³)²]
+    weight_gantry_position: float = 1.866  # [1/m²]
+    weight_gantry_velocity: float = 24.97  # [1/(m/s)²]
+    weight_gantry_acceleration: float = 4.049e-3  # [1/(m/s²)²]
+    weight_gantry_jerk: float = 3.279e-5  # [1/(m/s³)²]
     rk4_substeps: int = 1
     constraint_margin: float = 0.02  # fraction kept below the skid and torque limits [-]
     # the contact is never known exactly: the skid and contact limits hold for every
