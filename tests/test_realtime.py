@@ -101,7 +101,9 @@ def test_condensed_qp_step_equals_the_sparse_one_with_active_limits():
     """At a point where many limits bind (mid roll step, 6-DOF, graded grid), the
     condensed QP's step solved by DAQP equals the sparse multiple-shooting QP's solved
     by a second active-set solver (qpOASES, from CasADi), with the same cost, and it
-    satisfies the linearised gap constraints exactly."""
+    satisfies the linearised gap constraints exactly. The row screening (only rows
+    that can bind enter DAQP, checked against all) gives the step of the QP with every
+    row."""
     import casadi as ca
 
     cfg = fast_config(10, control_period=0.01, dt=0.08)
@@ -139,6 +141,14 @@ def test_condensed_qp_step_equals_the_sparse_one_with_active_limits():
 
     assert cost(step.dw) == pytest.approx(cost(dw_ref), rel=1e-9)
     np.testing.assert_allclose(step.dw, dw_ref, atol=QP_CROSS_TOL)
+    # the row screening left most rows out and changed nothing: every row in DAQP's
+    # problem gives the same step
+    every_row = RtiSolver(pr, SolverParams(qp_solver="daqp", **tight))._condensed
+    every_row._watch[:] = True
+    step_all = every_row.solve(jr, r, a_nz, g2, w)
+    assert step_all.rows == every_row.n_rows and step.rows < every_row.n_rows / 2
+    assert step.rounds >= 2  # the check against every row added some: the re-solve ran
+    np.testing.assert_allclose(step.dw, step_all.dw, atol=QP_CROSS_TOL)
     dyn = pr.g_groups["dynamics"]
     np.testing.assert_allclose(As[dyn] @ step.dw, -g[dyn], atol=1e-10)
     Ad = As @ step.dw
