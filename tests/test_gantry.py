@@ -21,7 +21,7 @@ from atlas_mpc.config import (
 )
 from atlas_mpc.controllers.base import PlatformState
 from atlas_mpc.controllers.mpc import MpcController
-from atlas_mpc.controllers.safety import SafetyCheck
+from atlas_mpc.controllers.safety import RECOVERABILITY_TOL, SafetyCheck
 from atlas_mpc.metrics import run_metrics
 from atlas_mpc.platform import AtlasPlatform
 from atlas_mpc.platform.contact import worst_case_params
@@ -209,14 +209,45 @@ def test_sustained_acceleration_never_leaves_the_stroke():
 
 
 def test_safety_brakes_an_unrecoverable_gantry_command():
-    """A command that would carry the gantry past what braking can stop is replaced by
-    the brake on that axis; the other axes keep their commands."""
+    """A command from a state that braking can no longer stop inside the stroke is
+    replaced by the brake on that axis; the other axes keep their commands."""
     cfg = Config()
     safety = SafetyCheck(cfg)
     state = PlatformState(p_G=np.array([0.6, 0.0, 0.0]), v_G=np.array([1.3, 0.0, 0.0]))
     safe = safety.check(state, np.zeros(3), np.array([3.0, 1.0, 0.0]))
-    assert safe.accel_G[0] < 0 and "gantry brake" in safe.reason
+    assert safe.accel_G[0] == pytest.approx(-safety.a_brake[0])
+    assert "gantry recoverability" in safe.reason
     assert safe.accel_G[1] == pytest.approx(1.0)
+
+
+#: Agreement of the limited acceleration with the closed-form boundary [m/s²].
+BOUNDARY_TOL = 1e-8
+
+
+def test_safety_limits_a_command_to_the_nearest_recoverable_one():
+    """From a recoverable state, a command whose next state would not be recoverable is
+    limited to the boundary of the recoverable set, not replaced by the brake: the
+    acceleration is the root of upper(a) = (v + h a)² − 2 a_b (S − z − h v − ½h² a) = 0
+    (to the layer's tolerance),
+    the closed form for an axis moving outward, and less than the full brake."""
+    cfg = Config()
+    safety = SafetyCheck(cfg)
+    h = safety.dt
+    S, ab = safety.stroke[0], safety.a_brake[0]
+    state = PlatformState(p_G=np.array([0.45, 0.0, 0.0]), v_G=np.array([1.42, 0.0, 0.0]))
+    z, w = safety._augmented(state)  # the states the double integrator tracks exactly
+    assert w[0] ** 2 - 2 * ab * (S - z[0]) < 0  # recoverable now
+    safe = safety.check(state, np.zeros(3), np.array([3.0, 0.5, 0.0]))
+    # closed form: h² a² + (2 v h + a_b h²) a + v² − 2 a_b (S − z − h v) = tol (the
+    # layer's tolerance on the recoverability function)
+    qa, qb = h * h, 2 * w[0] * h + ab * h * h
+    qc = w[0] ** 2 - 2 * ab * (S - z[0] - h * w[0]) - RECOVERABILITY_TOL
+    roots = np.roots([qa, qb, qc])
+    a_boundary = float(np.max(roots.real))  # the root with v⁺ > 0, nearest the request
+    assert safe.accel_G[0] == pytest.approx(a_boundary, abs=BOUNDARY_TOL)
+    assert -ab < safe.accel_G[0] < 3.0
+    assert safe.accel_G[1] == pytest.approx(0.5)
+    assert "gantry recoverability" in safe.reason
 
 
 def test_persistent_solver_failure_brings_the_gantry_to_rest_inside(monkeypatch):

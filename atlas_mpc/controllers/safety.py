@@ -18,9 +18,10 @@ No torque reaches the wheels without :meth:`SafetyCheck.check`:
 
 With the gantry, the acceleration command is checked first: clipped to
 ``(1 − m) acceleration_max``, held to the velocity limit one period ahead (on the
-lag-augmented states, for which the double integrator is exact), replaced by
-the gantry's brake on any axis whose next state would not be recoverable
-(docs/design.md §8), and scaled so that the centre acceleration alone leaves every
+lag-augmented states, for which the double integrator is exact), limited on any axis
+whose next state would not be recoverable (docs/design.md §8) to the acceleration
+nearest the request that keeps it recoverable (the gantry's brake where none does),
+and scaled so that the centre acceleration alone leaves every
 wheel at least ``N_min``; the torque check then uses the normal forces with that
 acceleration.
 
@@ -61,6 +62,11 @@ from atlas_mpc.rotations import quat_to_rotation
 BRAKE_TIME_CONSTANT = 0.3
 #: Relative tolerance below which a scale counts as 1 (the command was not limited).
 LIMIT_CHECK_TOL = 1e-6
+#: A recoverability function above this [m²/s²] counts as unrecoverable.
+RECOVERABILITY_TOL = 1e-9
+#: Bisection steps for the nearest recoverable acceleration (the bracket shrinks to
+#: 2⁻⁴⁰ of its length: below 1e-11 m/s² for the default limits).
+RECOVERABILITY_BISECTIONS = 40
 
 
 @dataclass(frozen=True)
@@ -163,13 +169,16 @@ class SafetyCheck:
         z, v = self._augmented(state)
         dt = self.dt
         a = np.minimum(np.maximum(a, (-self.velocity_max - v) / dt), (self.velocity_max - v) / dt)
-        p1, v1 = double_integrator_step(z, v, a, dt)
-        rec = np.asarray(recoverability(p1, v1, self.stroke, self.a_brake)).ravel()
-        unrecoverable = (rec[:3] > 1e-9) | (rec[3:] > 1e-9)
+        unrecoverable = self._unrecoverable(z, v, a)
         if np.any(unrecoverable):
+            # on such an axis, the acceleration nearest the request that leaves the next
+            # state recoverable: the request is limited, not replaced (where the
+            # controller rides the boundary, replacing it by the brake would chatter)
             brake = brake_command(z, v, dt, self.a_brake)
-            a = np.where(unrecoverable, brake, a)
-            reason = "gantry brake"
+            a = a.copy()
+            for i in np.flatnonzero(unrecoverable).tolist():
+                a[i] = self._nearest_recoverable(z, v, a, brake, i)
+            reason = "gantry recoverability"
         a, scaled = self._contact_limited(a)
         if scaled:
             reason = reason or "gantry contact"
@@ -177,6 +186,40 @@ class SafetyCheck:
         if not reason and np.any(np.abs(a - a_req) > 1e-12 + LIMIT_CHECK_TOL * np.abs(a_req)):
             reason = "gantry limits"
         return a, reason
+
+    def _unrecoverable(self, z: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+        """Axes whose state one period on, under ``a``, is not recoverable."""
+        p1, v1 = double_integrator_step(z, v, a, self.dt)
+        rec = np.asarray(recoverability(p1, v1, self.stroke, self.a_brake)).ravel()
+        return (rec[:3] > RECOVERABILITY_TOL) | (rec[3:] > RECOVERABILITY_TOL)
+
+    def _nearest_recoverable(
+        self, z: np.ndarray, v: np.ndarray, a: np.ndarray, brake: np.ndarray, i: int
+    ) -> float:
+        """Axis ``i``'s acceleration nearest ``a[i]`` that leaves it recoverable one period
+        on, found between ``a[i]`` and the brake's ``brake[i]``; the brake itself where
+        even it does not (the state is beyond recovery already).
+
+        Both recoverability functions are monotone in the axis's acceleration (``p⁺`` and
+        ``v⁺`` grow with it, docs/design.md §8), so the recoverable accelerations are an
+        interval, and bisection on the segment finds its end nearest the request.
+        """
+        trial = a.copy()
+
+        def ok(ai: float) -> bool:
+            trial[i] = ai
+            return not self._unrecoverable(z, v, trial)[i]
+
+        bad, good = float(a[i]), float(brake[i])
+        if not ok(good):
+            return good
+        for _ in range(RECOVERABILITY_BISECTIONS):
+            mid = 0.5 * (bad + good)
+            if ok(mid):
+                good = mid
+            else:
+                bad = mid
+        return good
 
     def _augmented(self, state: PlatformState) -> tuple[np.ndarray, np.ndarray]:
         """The lag-augmented gantry state ``(z, w)`` (:mod:`atlas_mpc.platform.gantry`)."""
