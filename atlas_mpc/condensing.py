@@ -167,7 +167,11 @@ class CondensedQp:
         self._ax_nz = nz[ax]
         self._ax_flat = (k_r[ax] * nx + i_r[ax]) * nx + local_col[cols[ax]]
         self._bu_nz = nz[bu]
-        self._bu_flat = (k_r[bu] * nx + i_r[bu]) * nu + local_col[cols[bu]]
+        # B_k is the block of T in the rows of x_{k+1} and the columns of u_k: its
+        # nonzeros go there directly (flat positions in T, rows of w by N n_u columns)
+        bu_row = pr.x_index[k_r[bu] + 1, i_r[bu]]
+        bu_col = k_r[bu] * nu + local_col[cols[bu]]
+        self._bu_T_flat = bu_row * (N * nu) + bu_col
         # anything else in a gap row must be the −I of x_{k+1}
         other = in_dyn & ~same
         ok = (stage_of_col[cols[other]] == k_r[other] + 1) & ~is_u[cols[other]]
@@ -231,6 +235,7 @@ class CondensedQp:
         self._T = np.zeros((n_w, N * nu))
         for k in range(N):
             self._T[pr.u_index[k], k * nu + np.arange(nu)] = 1.0
+        self._T_flat = self._T.reshape(-1)  # a view: writes go to T
         self._t = np.zeros(n_w)
 
     def reset(self) -> None:
@@ -262,22 +267,19 @@ class CondensedQp:
         Ax = np.zeros(N * nx * nx)
         Ax[self._ax_flat] = a_nz[self._ax_nz]
         Ax = Ax.reshape(N, nx, nx)
-        Bu = np.zeros(N * nx * nu)
-        Bu[self._bu_flat] = a_nz[self._bu_nz]
-        Bu = Bu.reshape(N, nx, nu)
         lbg = pr.lbg
         # forward recursion: the gap rows read A_k Δx_k + B_k Δu_k − Δx_{k+1} = lbg − g
         # (an equality), so Δx_{k+1} = A_k Δx_k + B_k Δu_k + c_k with c_k = g − lbg;
         # the initial rows read Δx_0 = lbg − g. T's input rows are constant (set once).
         T, t = self._T, self._t
+        self._T_flat[self._bu_T_flat] = a_nz[self._bu_nz]  # the B_k blocks of T
         c_all = g[self._dyn_flat] - lbg[self._dyn_flat]
         xs = self._x_rows
         t[xs[0]] = lbg[self.init_rows] - g[self.init_rows]
         for k in range(N):
             # Δx_{k+1} depends on Δu_0 … Δu_k only: the columns beyond stay zero
-            c0, c1 = k * nu, (k + 1) * nu
+            c0 = k * nu
             np.matmul(Ax[k], T[xs[k], :c0], out=T[xs[k + 1], :c0])
-            T[xs[k + 1], c0:c1] = Bu[k]
             t[xs[k + 1]] = Ax[k] @ t[xs[k]] + c_all[k * nx : (k + 1) * nx]
         # R_c = J_r T, r_c = r + J_r t and the constraint rows C = [A_c T; T_x; I] with
         # their offsets, from one sparse product of S = [J_r; A_c; E_x; E_u]
@@ -313,8 +315,9 @@ class CondensedQp:
         Uinv, _ = _lapack.dtrtri(U, lower=0)
         x_free = Uinv @ (Uinv.T @ q)  # H⁻¹ q; the unconstrained step is −x_free
         shift = C @ x_free
-        blower = np.clip(lo + shift, -_DAQP_INF, _DAQP_INF)
-        bupper = np.clip(hi + shift, -_DAQP_INF, _DAQP_INF)
+        # (np.maximum/np.minimum: the same as np.clip, without its overhead)
+        blower = np.minimum(np.maximum(lo + shift, -_DAQP_INF), _DAQP_INF)
+        bupper = np.minimum(np.maximum(hi + shift, -_DAQP_INF), _DAQP_INF)
         # rows the unconstrained step violates (v = 0 outside [blower, bupper]), and
         # those watched since the last solve
         watch = self._watch | (blower > 0.0) | (bupper < 0.0)

@@ -321,8 +321,12 @@ class MpcProblem:
         """States (N+1, nx) and torques (N, 3) [N·m] of a solution vector."""
         wopt = np.asarray(wopt, dtype=float).ravel()
         xs = wopt[self.x_index] * self.x_scale
-        taus = wopt[self.u_index[:, self.layouts.u["tau"]]] * self.torque_scale
-        return xs, taus
+        return xs, self.torques(wopt)
+
+    def torques(self, wopt: np.ndarray) -> np.ndarray:
+        """Torques (N, 3) [N·m] of a solution vector."""
+        wopt = np.asarray(wopt, dtype=float).ravel()
+        return wopt[self.u_index[:, self.layouts.u["tau"]]] * self.torque_scale
 
     def accelerations(self, wopt: np.ndarray) -> np.ndarray:
         """Gantry acceleration commands (N, 3) [m/s², G] of a solution (zeros without
@@ -333,7 +337,7 @@ class MpcProblem:
         return wopt[self.u_index[:, self.layouts.u["a"]]]
 
     def initial_guess(self, x0: np.ndarray) -> np.ndarray:
-        """Decision vector holding ``x0`` at every stage with zero inputs and slack."""
+        """Decision vector holding ``x0`` at every stage with zero inputs."""
         w = np.zeros(self.w.numel())
         w[self.x_index] = np.asarray(x0, dtype=float) / self.x_scale
         return w

@@ -267,7 +267,7 @@ class MpcController:
         finite = _finite(res)
         usable = res.success and not over_budget and finite
         if usable:
-            taus, accels = pr.unpack(res.w)[1], pr.accelerations(res.w)
+            taus, accels = pr.torques(res.w), pr.accelerations(res.w)
             usable = bool(np.all(np.isfinite(taus)) and np.all(np.isfinite(accels)))
         status = res.status
         if usable:
