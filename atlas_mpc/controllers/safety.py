@@ -202,13 +202,20 @@ class SafetyCheck:
 
         Both recoverability functions are monotone in the axis's acceleration (``p⁺`` and
         ``v⁺`` grow with it, docs/design.md §8), so the recoverable accelerations are an
-        interval, and bisection on the segment finds its end nearest the request.
+        interval, and bisection on the segment finds its end nearest the request. The
+        functions are those of :func:`~atlas_mpc.platform.gantry.recoverability` and
+        :func:`~atlas_mpc.platform.gantry.double_integrator_step`, on Python floats.
         """
-        trial = a.copy()
+        h = self.dt
+        zi, vi = float(z[i]), float(v[i])
+        S, ab = float(self.stroke[i]), float(self.a_brake[i])
 
         def ok(ai: float) -> bool:
-            trial[i] = ai
-            return not self._unrecoverable(z, v, trial)[i]
+            p1 = zi + h * vi + 0.5 * h * h * ai
+            v1 = vi + h * ai
+            vv = v1 * abs(v1)
+            upper, lower = vv - 2 * ab * (S - p1), -vv - 2 * ab * (S + p1)
+            return upper <= RECOVERABILITY_TOL and lower <= RECOVERABILITY_TOL
 
         bad, good = float(a[i]), float(brake[i])
         if not ok(good):
