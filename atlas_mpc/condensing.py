@@ -184,12 +184,10 @@ class CondensedQp:
         # rows C together.
         lbw, ubw = pr.lbw, pr.ubw
         u_all = pr.u_index.ravel()
-        self.u_all = u_all
         path = self.path_rows
         path = path[np.isfinite(pr.lbg[path]) | np.isfinite(pr.ubg[path])]
         self.path_rows = path
         x_bounded = np.setdiff1d(np.nonzero(np.isfinite(lbw) | np.isfinite(ubw))[0], u_all)
-        self.x_bounded = x_bounded
         a_path, a_path_nz = _row_subset(A, path)
         n_r = self._jr.shape[0]
         self.n_r = n_r
@@ -321,6 +319,7 @@ class CondensedQp:
         # rows the unconstrained step violates (v = 0 outside [blower, bupper]), and
         # those watched since the last solve
         watch = self._watch | (blower > 0.0) | (bupper < 0.0)
+        tol = FEASIBILITY_TOL * (1.0 + np.minimum(np.abs(lo), np.abs(hi)))
         t_cond = time.perf_counter() - t0
         t_qp = 0.0
         dual = np.zeros(self.n_rows) if self._dual is None else self._dual
@@ -360,7 +359,6 @@ class CondensedQp:
             dU = Uinv @ np.asarray(v, float) - x_free
             # every row at the step: a violated one joins the QP, which is solved again
             cv = C @ dU
-            tol = FEASIBILITY_TOL * (1.0 + np.minimum(np.abs(lo), np.abs(hi)))
             violated = ((cv < lo - tol) | (cv > hi + tol)) & ~watch
             t_cond += time.perf_counter() - tc
             if not np.any(violated):

@@ -40,6 +40,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from atlas_mpc import _backend as B
 from atlas_mpc.config import Config
 from atlas_mpc.controllers.base import PlatformState
 from atlas_mpc.platform import AtlasPlatform
@@ -64,9 +65,11 @@ BRAKE_TIME_CONSTANT = 0.3
 LIMIT_CHECK_TOL = 1e-6
 #: A recoverability function above this [m²/s²] counts as unrecoverable.
 RECOVERABILITY_TOL = 1e-9
-#: Bisection steps for the nearest recoverable acceleration (the bracket shrinks to
-#: 2⁻⁴⁰ of its length: below 1e-11 m/s² for the default limits).
-RECOVERABILITY_BISECTIONS = 40
+#: The nearest recoverable acceleration is searched on grids of this many cells, each
+#: the cell of the one before where recoverability starts: the bracket shrinks to
+#: 1024⁻⁴ ≈ 1e-12 of its length, below 1e-11 m/s² for the default limits.
+RECOVERABILITY_GRID = 1024
+RECOVERABILITY_REFINEMENTS = 4
 
 
 @dataclass(frozen=True)
@@ -136,7 +139,7 @@ class SafetyCheck:
         R = quat_to_rotation(q)
         KR = self._K_exact @ R
         # Λ_B(0) = −I_B⁻¹ (Ω_B × I_B Ω_B) (eq 20); Λ_B(τ) − Λ_B(0) = I_B⁻¹ Rᵀ J⁻ᵀ τ (eq 18–21)
-        lam0 = -(self._I_B_inv @ _cross(omega_B, self._I_B @ omega_B))
+        lam0 = -(self._I_B_inv @ B.cross(omega_B, self._I_B @ omega_B))
         dlam = self._I_B_inv @ (R.T @ (self._J_inv_T @ tau))
         a = (KR @ (omega_B + self.dt * lam0)).tolist()
         b = (self.dt * (KR @ dlam)).tolist()
@@ -202,30 +205,23 @@ class SafetyCheck:
 
         Both recoverability functions are monotone in the axis's acceleration (``p⁺`` and
         ``v⁺`` grow with it, docs/design.md §8), so the recoverable accelerations are an
-        interval, and bisection on the segment finds its end nearest the request. The
-        functions are those of :func:`~atlas_mpc.platform.gantry.recoverability` and
-        :func:`~atlas_mpc.platform.gantry.double_integrator_step`, on Python floats.
+        interval. Its end nearest the request is searched on a grid between the two,
+        narrowed to the grid cell where recoverability starts, a few times over; each
+        grid is one vectorised call of the shared model functions.
         """
-        h = self.dt
-        zi, vi = float(z[i]), float(v[i])
-        S, ab = float(self.stroke[i]), float(self.a_brake[i])
 
-        def ok(ai: float) -> bool:
-            p1 = zi + h * vi + 0.5 * h * h * ai
-            v1 = vi + h * ai
-            vv = v1 * abs(v1)
-            upper, lower = vv - 2 * ab * (S - p1), -vv - 2 * ab * (S + p1)
-            return upper <= RECOVERABILITY_TOL and lower <= RECOVERABILITY_TOL
+        def recoverable(acc: np.ndarray) -> np.ndarray:
+            p1, v1 = double_integrator_step(z[i], v[i], acc, self.dt)
+            rec = np.asarray(recoverability(p1, v1, self.stroke[i], self.a_brake[i]))
+            return np.all(rec.reshape(2, -1) <= RECOVERABILITY_TOL, axis=0)
 
         bad, good = float(a[i]), float(brake[i])
-        if not ok(good):
+        if not recoverable(np.array([good]))[0]:
             return good
-        for _ in range(RECOVERABILITY_BISECTIONS):
-            mid = 0.5 * (bad + good)
-            if ok(mid):
-                good = mid
-            else:
-                bad = mid
+        for _ in range(RECOVERABILITY_REFINEMENTS):
+            grid = np.linspace(bad, good, RECOVERABILITY_GRID + 1)  # [0] is not, [-1] is
+            first = max(1, int(np.argmax(recoverable(grid))))
+            bad, good = float(grid[first - 1]), float(grid[first])
         return good
 
     def _augmented(self, state: PlatformState) -> tuple[np.ndarray, np.ndarray]:
@@ -300,10 +296,3 @@ class SafetyCheck:
             tau = np.zeros(3)
         s = self._torque_scale(tau, a, state.a_G)
         return SafeCommand(tau=s * tau, accel_G=a, limited=True, braked=True, reason=reason)
-
-
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``a × b`` of two NumPy 3-vectors."""
-    a1, a2, a3 = a.tolist()
-    b1, b2, b3 = b.tolist()
-    return np.array([a2 * b3 - a3 * b2, a3 * b1 - a1 * b3, a1 * b2 - a2 * b1])
