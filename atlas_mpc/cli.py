@@ -77,8 +77,13 @@ def _cmd_cue(args: argparse.Namespace) -> int:
         out_dir=out,
         force=args.force,
         progress=ProgressBar(f"cue {args.controller}"),
+        sanity=not args.skip_sanity,
+        vehicle=args.vehicle,
+        report=args.report,
     )
     print(format_run_summary(run))
+    if args.report:
+        print(f"report: {Path(out) / 'report.html'}")
     return 0
 
 
@@ -94,6 +99,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         workers=args.workers,
         force=args.force,
         progress=ProgressBar("compare"),
+        sanity=not args.skip_sanity,
     )
     print(f"wrote {out}/metrics.json, {out}/report.html and one run per profile/controller")
     return 0
@@ -101,14 +107,56 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 
 def _cmd_check(args: argparse.Namespace) -> int:
     from atlas_mpc.consistency import check_consistency
-    from atlas_mpc.profiles import load_profile
+    from atlas_mpc.profiles import load_profile, resolve_profile
 
     bad = 0
     for path in args.profiles:
-        report = check_consistency(load_profile(path, frame=args.frame))
+        report = check_consistency(load_profile(resolve_profile(path), frame=args.frame))
         print(report.summary())
         bad += not report.ok
     return 1 if bad else 0
+
+
+def _cmd_import(args: argparse.Namespace) -> int:
+    from atlas_mpc.profiles.importers import import_log, parse_map, parse_vector, save_profile
+    from atlas_mpc.profiles.units import parse_units
+
+    options: dict = {}
+    if args.eyepoint is not None:
+        options["eyepoint"] = parse_vector(args.eyepoint, "--eyepoint")
+    if args.format == "csv":
+        options.update(
+            columns=parse_map(args.map),
+            units=parse_units(args.units),
+            axes=args.axes or "flu",
+            delimiter=args.delimiter,
+        )
+        if args.eyepoint is not None:
+            options["eyepoint_unit"] = args.eyepoint_unit
+    elif args.map or args.units or args.axes or args.delimiter:
+        raise AtlasMpcError(
+            "--map, --units, --axes and --delimiter are for 'import csv'; a JSBSim log "
+            "names its own columns, units and axes"
+        )
+    profile = import_log(args.format, args.log, **options)
+    out = save_profile(profile, args.out, force=args.force)
+    print(
+        f"wrote {out}: {profile.t.size} samples over {profile.duration:.3f} s, FLU axes, SI "
+        f"units (columns: t, fx, fy, fz, wx, wy, wz{''.join(', ' + c for c in profile.extra)})"
+    )
+    return 0
+
+
+def _cmd_profiles(args: argparse.Namespace) -> int:
+    from atlas_mpc.profiles import PROFILE_DIR, bundled_profiles
+
+    rows = bundled_profiles()
+    width = max(len(b.name) for b in rows)
+    print(f"{'name':<{width}}  {'source':<26} {'duration':>9}  manoeuvre")
+    for b in rows:
+        print(f"{b.name:<{width}}  {b.source[:26]:<26} {b.duration:8.1f}s  {b.manoeuvre}")
+    print(f"({len(rows)} profiles in {PROFILE_DIR}; use a name in place of a file)")
+    return 0
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
@@ -302,13 +350,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_defaults)
 
     p = sub.add_parser("cue", help="turn a vehicle profile into wheel torque commands")
-    p.add_argument("profile", nargs="?", help="profile CSV (default: a bundled braking profile)")
     p.add_argument(
-        "--frame",
-        choices=["flu", "frd"],
-        default="flu",
-        help="axes of the profile file (frd: y and z negated on reading)",
+        "profile",
+        nargs="?",
+        help="profile CSV, a bundled profile's name (atlas-mpc profiles) or JSBSim's CSV "
+        "output (default: a bundled braking profile)",
     )
+    _frame_option(p)
     p.add_argument("--config", metavar="FILE", help="TOML configuration file")
     p.add_argument("--controller", choices=CONTROLLERS, default="mpc")
     p.add_argument("--solver", help="solver preset: rti (default) or ipopt")
@@ -325,11 +373,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--force", action="store_true", help="replace an earlier run found in --out (only that)"
     )
+    p.add_argument("--report", action="store_true", help="also write report.html into the run")
+    _sanity_options(p)
     p.set_defaults(func=_cmd_cue)
 
     p = sub.add_parser("compare", help="run every controller on every profile, with a report")
-    p.add_argument("profiles", nargs="+", help="profile CSV files")
-    p.add_argument("--frame", choices=["flu", "frd"], default="flu")
+    p.add_argument("profiles", nargs="+", help="profile CSV files or bundled names")
+    _frame_option(p)
     p.add_argument("--config", metavar="FILE", help="TOML configuration file")
     p.add_argument("--out", metavar="DIR", required=True, help="output directory")
     p.add_argument("--workers", type=_positive_int, default=2, help="parallel processes (profiles)")
@@ -338,14 +388,23 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="replace an earlier comparison found in --out (only that)",
     )
+    p.add_argument(
+        "--skip-sanity",
+        action="store_true",
+        help="run profiles that look like wrong units or frames as they are",
+    )
     p.set_defaults(func=_cmd_compare)
 
     p = sub.add_parser(
         "check", help="check profiles for physical consistency (exit 1 if one fails)"
     )
-    p.add_argument("profiles", nargs="+", help="profile CSV files")
-    p.add_argument("--frame", choices=["flu", "frd"], default="flu")
+    p.add_argument("profiles", nargs="+", help="profile CSV files or bundled names")
+    _frame_option(p)
     p.set_defaults(func=_cmd_check)
+
+    _import_parser(sub)
+    p = sub.add_parser("profiles", help="list the bundled profiles (use a name as a file)")
+    p.set_defaults(func=_cmd_profiles)
 
     p = sub.add_parser("bench", help="per-step solve time of every solver preset")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -390,6 +449,69 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_cmd_evaluate)
     return parser
+
+
+def _frame_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--frame",
+        choices=["flu", "frd"],
+        default=None,
+        help="axes of the profile files (default: each file's '# frame:' line, else flu; "
+        "frd: y and z negated on reading); contradicting a file's line is an error",
+    )
+
+
+def _sanity_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--skip-sanity",
+        action="store_true",
+        help="run a profile that looks like wrong units or frames as it is",
+    )
+    p.add_argument(
+        "--vehicle",
+        choices=["car", "aircraft", "any"],
+        help="vehicle class for the plausibility limits (default: from the profile)",
+    )
+
+
+def _import_parser(sub) -> None:
+    p = sub.add_parser(
+        "import",
+        help="turn a simulator's log into a profile (SI units, FLU axes)",
+        description="jsbsim: JSBSim's CSV output (its property names and units, FRD). "
+        "csv: any table, with --map, --units and --axes.",
+    )
+    p.add_argument("format", choices=["jsbsim", "csv"], help="the log's format")
+    p.add_argument("log", help="the log file")
+    p.add_argument("--out", required=True, metavar="PROFILE.csv", help="profile to write")
+    p.add_argument("--force", action="store_true", help="replace an existing --out file")
+    p.add_argument(
+        "--map",
+        metavar="COL=LOGCOL,...",
+        help="profile column = log column, e.g. t=time,fx=ax,wz=yaw_rate (unnamed profile "
+        "columns are taken from log columns of the same name)",
+    )
+    p.add_argument(
+        "--units",
+        metavar="COL=UNIT,...",
+        help="units of log columns, any unit pint reads: fx=ft/s^2, w=deg/s (f, w, dw, v, "
+        "angles name three columns); g is standard gravity; default SI",
+    )
+    p.add_argument(
+        "--axes",
+        metavar="AXES",
+        help="the log's body axes: flu (ISO 8855, default), frd, game (x forward, y right, "
+        "z up, left-handed) or a signed permutation such as x,-y,-z",
+    )
+    p.add_argument(
+        "--eyepoint",
+        metavar="X,Y,Z",
+        help="the head's position from the point the log describes (its CG), in the log's "
+        "axes: accelerations and velocities are moved there (jsbsim: velocities only)",
+    )
+    p.add_argument("--eyepoint-unit", default="m", help="unit of --eyepoint (default m)")
+    p.add_argument("--delimiter", help="csv field separator (default: , or ; or tab)")
+    p.set_defaults(func=_cmd_import)
 
 
 def _positive_int(text: str) -> int:
@@ -447,6 +569,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("atlas-mpc: interrupted; nothing half-written was left behind", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # output piped into head & co.
+        sys.stderr.close()
+        return 0
     except MemoryError:
         print(f"atlas-mpc {args.command}: error: out of memory", file=sys.stderr)
         return 2

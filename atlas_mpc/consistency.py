@@ -7,7 +7,10 @@ Two checks, with tolerances stated here and printed in every report:
   and the attitude ``phi, theta, psi`` [rad], ZYX Euler angles of the body in an
   x-north, y-west, z-up local frame):
 
-  ``f_B ≈ dv_B/dt + ω_B × v_B − R_G_Bᵀ g_G``, with ``g_G = [0, 0, −g]``,
+  ``f_B ≈ dv_B/dt + ω_B × v_B − R_G_Bᵀ g_G``, with ``g_G = [0, 0, −g]``. The velocity
+  must be the head's, the point the specific force is measured at: a centre-of-gravity
+  velocity beside eye-point accelerations differs by ``d/dt(ω × r) + ω × (ω × r)``
+  (the importers move it with the lever arm, :mod:`atlas_mpc.profiles.importers`),
 
   the derivative taken numerically (central differences). The same columns give a
   second check of the angular velocity against the attitude's derivative,
@@ -27,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from atlas_mpc.config import GRAVITY
-from atlas_mpc.profiles import Profile
+from atlas_mpc.profiles.core import Profile
 
 #: RMS and peak residual of the specific-force check [m/s²]. The peak allows for
 #: ground-contact transients (touch-down, gear and tyre impulses) that a 100 Hz
@@ -59,6 +62,8 @@ class ConsistencyReport:
         Angular-velocity residual per axis [rad/s].
     problems : tuple of str
         Every failed check, in words; empty when the profile is consistent.
+    ran, skipped : tuple of str
+        The checks that ran, and those skipped with the reason (missing columns).
     """
 
     name: str
@@ -67,6 +72,8 @@ class ConsistencyReport:
     force_max: np.ndarray | None
     rate_rms: np.ndarray | None
     problems: tuple[str, ...]
+    ran: tuple[str, ...] = ()
+    skipped: tuple[str, ...] = ()
 
     @property
     def ok(self) -> bool:
@@ -81,8 +88,12 @@ class ConsistencyReport:
                 + "/".join(f"{x:.3f}" for x in self.force_rms)
                 + f" m/s^2 (max {np.max(self.force_max):.2f})"
             )
+        if self.rate_rms is not None:
             parts.append("w residual rms " + "/".join(f"{x:.4f}" for x in self.rate_rms))
-        return "; ".join(parts) + "".join(f"\n  - {p}" for p in self.problems)
+        text = "; ".join(parts)
+        text += f"\n  ran: {', '.join(self.ran)}"
+        text += "".join(f"\n  skipped: {s}" for s in self.skipped)
+        return text + "".join(f"\n  - {p}" for p in self.problems)
 
 
 def euler_rate_matrix(phi: np.ndarray, theta: np.ndarray) -> np.ndarray:
@@ -133,24 +144,46 @@ def check_consistency(profile: Profile) -> ConsistencyReport:
             f"(tolerance {100 * START_G_TOL:.0f} %): does it start at rest or in level motion?"
         )
     force_rms = force_max = rate_rms = None
-    if all(c in profile.extra for c in KINEMATIC_COLUMNS):
+    ran, skipped = ["start at 1 g"], []
+    have = set(profile.extra)
+    if {"vx", "vy", "vz", "phi", "theta"} <= have:
+        ran.append("specific force against the differentiated head velocity")
         res = profile.f_ref - predicted_specific_force(profile, g)
         force_rms = np.sqrt(np.mean(res**2, axis=0))
         force_max = np.max(np.abs(res), axis=0)
-        rate_rms = np.sqrt(
-            np.mean((profile.omega_ref - predicted_angular_velocity(profile)) ** 2, axis=0)
-        )
         for axis, rms, peak in zip("xyz", force_rms, force_max, strict=True):
             if rms > FORCE_RMS_TOL or peak > FORCE_MAX_TOL:
                 problems.append(
                     f"f{axis} disagrees with the differentiated velocity: residual rms "
                     f"{rms:.3f} m/s^2 (tolerance {FORCE_RMS_TOL}), max {peak:.2f} "
-                    f"(tolerance {FORCE_MAX_TOL})"
+                    f"(tolerance {FORCE_MAX_TOL}); vx, vy, vz must be the head's velocity "
+                    "(where f is measured), not the centre of gravity's"
                 )
+    else:
+        skipped.append(
+            "specific force against kinematics (needs vx, vy, vz: the head's velocity "
+            "over ground in body axes, and phi, theta)"
+        )
+    if {"phi", "theta", "psi"} <= have:
+        ran.append("angular velocity against the attitude's derivative")
+        rate_rms = np.sqrt(
+            np.mean((profile.omega_ref - predicted_angular_velocity(profile)) ** 2, axis=0)
+        )
         for axis, rms in zip("xyz", rate_rms, strict=True):
             if rms > RATE_RMS_TOL:
                 problems.append(
                     f"w{axis} disagrees with the attitude's derivative: residual rms "
                     f"{rms:.4f} rad/s (tolerance {RATE_RMS_TOL})"
                 )
-    return ConsistencyReport(profile.name, g_err, force_rms, force_max, rate_rms, tuple(problems))
+    else:
+        skipped.append("angular velocity against attitude (needs phi, theta, psi)")
+    return ConsistencyReport(
+        profile.name,
+        g_err,
+        force_rms,
+        force_max,
+        rate_rms,
+        tuple(problems),
+        tuple(ran),
+        tuple(skipped),
+    )

@@ -112,3 +112,9 @@ class OutputError(AtlasMpcError, OSError):
 class ResamplingWarning(UserWarning):
     """Resampling a profile onto the control grid removed content larger than the
     normalisers of the score E (it was filtered out, not aliased)."""
+
+
+class ProfileWarning(UserWarning):
+    """Reading or importing a profile changed or dropped something the user should know
+    of (a pre-trim first row, velocity columns at the wrong point, attitude columns an
+    axis map cannot carry)."""

@@ -44,11 +44,32 @@ def make_controller(name: str, config: Config, profile: Profile):
 
 
 def load_reference(
-    profile_path: str | Path | None, frame: Frame | str, config: Config
+    profile: str | Path | Profile | None,
+    frame: Frame | str | None,
+    config: Config,
+    *,
+    sanity: bool = True,
+    vehicle: str | None = None,
 ) -> tuple[Profile, Profile]:
-    """The profile as read and resampled to the control period (at least one horizon)."""
-    path = Path(profile_path) if profile_path is not None else default_profile_path()
-    raw = load_profile(path, frame, min_duration=config.mpc.horizon)
+    """The profile as read (a file, a bundled name, JSBSim's CSV output, or a
+    :class:`Profile`) and resampled to the control period (at least one horizon).
+
+    With ``sanity``, unit and frame mistakes are refused with a hint
+    (:mod:`atlas_mpc.profiles.sanity`; ``vehicle`` overrides the class it infers).
+    """
+    from atlas_mpc.errors import ProfileError
+    from atlas_mpc.profiles import check_profile, resolve_profile
+    from atlas_mpc.profiles.sanity import require_sane
+
+    if isinstance(profile, Profile):
+        if frame is not None:
+            raise ProfileError("frame applies to files; a Profile is in FLU axes already")
+        raw = check_profile(profile, min_duration=config.mpc.horizon)
+    else:
+        path = resolve_profile(profile) if profile is not None else default_profile_path()
+        raw = load_profile(path, frame, min_duration=config.mpc.horizon)
+    if sanity:
+        require_sane(raw, vehicle)
     grid = raw.resample(config.mpc.control_period)
     for line in grid.resampling.warnings:
         warnings.warn(line, ResamplingWarning, stacklevel=2)
@@ -60,7 +81,10 @@ def default_run_dir(profile_path: str | Path | None, controller: str) -> Path:
     (with ``-2``, ``-3`` … appended if taken); never an existing one."""
     import time
 
-    stem = Path(profile_path).stem if profile_path is not None else default_profile_path().stem
+    if isinstance(profile_path, Profile):
+        stem = profile_path.name
+    else:
+        stem = Path(profile_path).stem if profile_path is not None else default_profile_path().stem
     base = Path("runs") / f"{stem}_{controller}_{time.strftime('%Y%m%d-%H%M%S')}"
     out, i = base, 1
     while out.exists():
@@ -70,16 +94,31 @@ def default_run_dir(profile_path: str | Path | None, controller: str) -> Path:
 
 
 def cue(
-    profile_path: str | Path | None = None,
+    profile_path: str | Path | Profile | None = None,
     *,
-    frame: Frame | str = Frame.FLU,
+    frame: Frame | str | None = None,
     config: Config | None = None,
     controller: str = "mpc",
     out_dir: str | Path | None = None,
     force: bool = False,
     progress: Callable[[int, int], None] | None = None,
+    sanity: bool = True,
+    vehicle: str | None = None,
+    report: bool = False,
 ) -> CueRun:
     """Run one controller in closed loop on a profile; write the run directory if asked.
+
+    Parameters
+    ----------
+    profile_path
+        A profile file, a bundled profile's name, JSBSim's CSV output, or a
+        :class:`~atlas_mpc.profiles.Profile` (None: the bundled emergency braking).
+    frame
+        Axes of a file (None: its ``# frame:`` line, else FLU).
+    sanity, vehicle
+        Refuse unit and frame mistakes (:mod:`atlas_mpc.profiles.sanity`).
+    report
+        Also write ``report.html`` into the run directory.
 
     Nothing is written unless the whole run succeeds (the directory appears at once).
     ``out_dir`` is checked before the run starts: it must not exist, be empty, or
@@ -89,7 +128,7 @@ def cue(
     check_controllers([controller])
     if out_dir is not None:
         check_run_dir(out_dir, force=force)
-    raw, profile = load_reference(profile_path, frame, config)
+    raw, profile = load_reference(profile_path, frame, config, sanity=sanity, vehicle=vehicle)
     result = closed_loop(config, profile, controller, progress=progress)
     metrics = run_metrics(result, config)
     out = None
@@ -102,6 +141,7 @@ def cue(
             metrics,
             {"resampling": profile.resampling.to_dict()},
             force=force,
+            report=report,
         )
     return CueRun(result=result, metrics=metrics, profile=profile, config=config, out_dir=out)
 
@@ -165,11 +205,18 @@ def replay(run_dir: str | Path) -> tuple[SimulationResult, dict]:
 
 def _compare_one(args: tuple) -> tuple[str, dict]:
     """Worker: every controller on one profile; writes the runs, returns the results."""
-    path, frame, config, controllers, out_dir = args
+    path, frame, config, controllers, out_dir, sanity = args
     stem = Path(path).stem
     out = {}
     for c in controllers:
-        run = cue(path, frame=frame, config=config, controller=c, out_dir=Path(out_dir) / stem / c)
+        run = cue(
+            path,
+            frame=frame,
+            config=config,
+            controller=c,
+            out_dir=Path(out_dir) / stem / c,
+            sanity=sanity,
+        )
         out[c] = (run.result, run.metrics)
     return stem, out
 
@@ -216,12 +263,13 @@ def compare(
     profiles: list[str | Path],
     *,
     out_dir: str | Path,
-    frame: Frame | str = Frame.FLU,
+    frame: Frame | str | None = None,
     config: Config | None = None,
     controllers: tuple[str, ...] = CONTROLLERS,
     workers: int = 2,
     force: bool = False,
     progress: Callable[[int, int], None] | None = None,
+    sanity: bool = True,
 ) -> Path:
     """Run every controller on every profile (profiles in parallel processes), then write
     ``metrics.json`` and the self-contained ``report.html`` into ``out_dir``.
@@ -229,8 +277,12 @@ def compare(
     Every input is validated and ``out_dir`` checked before any work starts; the whole
     output is assembled in a hidden sibling and appears only when complete. An
     interruption (Ctrl-C, SIGTERM) stops the workers and leaves nothing behind.
+
+    Profiles are files, bundled names or JSBSim logs; each file is read in its own
+    ``# frame:`` (``frame`` None), so profiles of different frames mix in one call.
     """
     from atlas_mpc.outputs import dumps_json, staged_dir
+    from atlas_mpc.profiles import resolve_profile
     from atlas_mpc.report.html import build_report
 
     config = config or Config()
@@ -240,8 +292,9 @@ def compare(
         raise AtlasMpcError(f"workers must be a positive integer (got {workers!r})")
     check_controllers(controllers)
     stems: dict[str, str] = {}
+    profiles = [resolve_profile(p) for p in profiles]
     for p in profiles:  # validate every input before any work starts
-        load_reference(p, frame, config)
+        load_reference(p, frame, config, sanity=sanity)
         stem = Path(p).stem
         if stem in stems and stems[stem] != str(p):
             raise AtlasMpcError(
@@ -251,7 +304,7 @@ def compare(
         stems[stem] = str(p)
     profiles = list(dict.fromkeys(str(p) for p in profiles))
     with staged_dir(out_dir, force=force, is_previous=is_comparison_dir, kind="comparison") as tmp:
-        tasks = [(p, frame, config, controllers, str(tmp)) for p in profiles]
+        tasks = [(p, frame, config, controllers, str(tmp), sanity) for p in profiles]
         results = dict(_run_tasks(_compare_one, tasks, workers, progress))
         metrics = {
             stem: {c: m.to_dict() for c, (_, m) in res.items()} for stem, res in results.items()

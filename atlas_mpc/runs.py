@@ -53,6 +53,12 @@ TRAJECTORY_COLUMNS = (
     + [f"gantry_{a}" for a in "xyz"]
     + [f"gantry_v{a}" for a in "xyz"]
     + [f"gantry_a{a}" for a in "xyz"]
+    # what the occupant perceives (vestibular model, docs/design.md §5), platform and
+    # reference: f̂ [m/s²] and ω̂ [rad/s], B / vehicle FLU axes
+    + [f"perceived_f{a}" for a in "xyz"]
+    + [f"perceived_w{a}" for a in "xyz"]
+    + [f"perceived_ref_f{a}" for a in "xyz"]
+    + [f"perceived_ref_w{a}" for a in "xyz"]
 )
 #: ``commands.csv`` columns: wheel torques [N·m] and gantry accelerations [m/s², G].
 COMMAND_COLUMNS = ["t", "tau_1", "tau_2", "tau_3", "gantry_ax", "gantry_ay", "gantry_az"]
@@ -62,8 +68,12 @@ def _fmt(x: float) -> str:
     return repr(float(x))  # shortest round-trip representation
 
 
-def trajectory_table(r: SimulationResult) -> np.ndarray:
+def trajectory_table(r: SimulationResult, config: Config) -> np.ndarray:
     """The ``trajectory.csv`` columns as one (n, m) array."""
+    from atlas_mpc.metrics import perceived_signals
+
+    fp, wp = perceived_signals(r.f_B, r.omega_B, r.dt, config.perception)
+    fr, wr = perceived_signals(r.f_ref, r.omega_ref, r.dt, config.perception)
     return np.column_stack(
         [
             r.t,
@@ -83,6 +93,10 @@ def trajectory_table(r: SimulationResult) -> np.ndarray:
             r.gantry_p,
             r.gantry_v,
             r.gantry_a,
+            fp,
+            wp,
+            fr,
+            wr,
         ]
     )
 
@@ -97,7 +111,7 @@ def _write_csv(path: Path, header: list[str], data: np.ndarray) -> None:
 
 #: The files of a run directory; a directory holding these and nothing else is an
 #: earlier run, which ``force=True`` may replace.
-RUN_FILES = ("commands.csv", "trajectory.csv", "run.json")
+RUN_FILES = ("commands.csv", "trajectory.csv", "run.json", "report.html")
 
 
 def is_run_dir(d: Path) -> bool:
@@ -117,14 +131,17 @@ def fill_run_dir(
     profile: Profile,
     metrics: RunMetrics,
     extra: dict[str, Any] | None = None,
+    *,
+    report: bool = False,
 ) -> None:
-    """Write the run files into the (staging) directory ``d``."""
+    """Write the run files into the (staging) directory ``d`` (with ``report``, a
+    one-run ``report.html`` with the figures of ``compare``)."""
     _write_csv(
         d / "commands.csv",
         COMMAND_COLUMNS,
         np.column_stack([result.t, result.tau_cmd, result.gantry_a_cmd]),
     )
-    _write_csv(d / "trajectory.csv", TRAJECTORY_COLUMNS, trajectory_table(result))
+    _write_csv(d / "trajectory.csv", TRAJECTORY_COLUMNS, trajectory_table(result, config))
     run = {
         "atlas_mpc_version": __version__,
         "controller": result.controller,
@@ -143,6 +160,11 @@ def fill_run_dir(
         **(extra or {}),
     }
     (d / "run.json").write_text(dumps_json(run), encoding="utf-8")
+    if report:
+        from atlas_mpc.report.html import build_report
+
+        page = build_report({profile.name: {result.controller: (result, metrics)}}, config)
+        (d / "report.html").write_text(page, encoding="utf-8")
 
 
 def write_run(
@@ -154,15 +176,16 @@ def write_run(
     extra: dict[str, Any] | None = None,
     *,
     force: bool = False,
+    report: bool = False,
 ) -> Path:
-    """Write a complete run directory atomically.
+    """Write a complete run directory atomically (``report``: with ``report.html``).
 
     An existing ``out_dir`` must be empty, or hold an earlier run and nothing else
     with ``force=True``; anything else raises :class:`~atlas_mpc.errors.OutputError`
     and leaves it untouched.
     """
     with staged_dir(out_dir, force=force, is_previous=is_run_dir, kind="run") as tmp:
-        fill_run_dir(tmp, result, config, profile, metrics, extra)
+        fill_run_dir(tmp, result, config, profile, metrics, extra, report=report)
     return Path(out_dir)
 
 

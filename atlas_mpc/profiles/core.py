@@ -53,9 +53,9 @@ ANGLE_COLUMNS = ("phi", "theta", "psi")
 def _profile_dir() -> Path:
     """The bundled profiles: inside the installed package (a wheel), or the repository's
     top-level ``cueing_profiles/`` (a source checkout, an editable install)."""
-    here = Path(__file__).resolve().parent
-    installed = here / "cueing_profiles"
-    return installed if installed.is_dir() else here.parent / "cueing_profiles"
+    package = Path(__file__).resolve().parent.parent
+    installed = package / "cueing_profiles"
+    return installed if installed.is_dir() else package.parent / "cueing_profiles"
 
 
 #: Directory of the bundled profiles.
@@ -99,6 +99,42 @@ class Profile:
     sha256: str = ""
     frame: Frame = Frame.FLU
     resampling: ResampleReport | None = None
+
+    def __post_init__(self) -> None:
+        """Arrays as float, shapes and values checked: a Profile is valid once made."""
+        where = self.path
+        try:
+            t = np.array(self.t, dtype=float).reshape(-1)
+            f = np.array(self.f_ref, dtype=float)
+            w = np.array(self.omega_ref, dtype=float)
+            extra = {str(k): np.array(v, dtype=float).reshape(-1) for k, v in self.extra.items()}
+        except (TypeError, ValueError) as exc:
+            raise ProfileError(f"profile arrays must be numeric: {exc}", file=where) from None
+        n = t.size
+        if n < 2:
+            raise ProfileError(f"needs at least two samples, got {n}", file=where)
+        for name, a in (("f_ref", f), ("omega_ref", w)):
+            if a.shape != (n, 3):
+                raise ProfileError(
+                    f"{name} must have shape ({n}, 3) to match t, got {a.shape}", file=where
+                )
+        for name, a in extra.items():
+            if a.shape != (n,):
+                raise ProfileError(f"column {name!r} has {a.size} samples, t has {n}", file=where)
+        for name, a in (("t", t), ("f_ref", f), ("omega_ref", w), *extra.items()):
+            if not np.all(np.isfinite(a)):
+                raise ProfileError(f"{name} holds a NaN or infinite value", file=where)
+        if np.any(np.diff(t) <= 0):
+            i = int(np.nonzero(np.diff(t) <= 0)[0][0]) + 1
+            raise ProfileError(
+                f"time must be strictly increasing (t[{i}] = {t[i]} after {t[i - 1]})",
+                file=where,
+            )
+        object.__setattr__(self, "t", t)
+        object.__setattr__(self, "f_ref", f)
+        object.__setattr__(self, "omega_ref", w)
+        object.__setattr__(self, "extra", extra)
+        object.__setattr__(self, "frame", Frame(self.frame))
 
     @property
     def duration(self) -> float:
@@ -272,41 +308,102 @@ def default_profile_path() -> Path:
     return PROFILE_DIR / DEFAULT_PROFILE
 
 
-def load_profile(
-    path: str | Path, frame: Frame | str = Frame.FLU, *, min_duration: float = 0.0
-) -> Profile:
-    """Read and validate a profile CSV.
+@dataclass(frozen=True, eq=False)
+class Table:
+    """A CSV file as read: ``#`` metadata, the header and the data rows (as text).
 
-    Parameters
+    Attributes
     ----------
-    path
-        CSV file (docs/design.md §7).
-    frame
-        ``"flu"`` or ``"frd"`` (y and z negated on reading).
-    min_duration
-        Shortest acceptable duration [s] (e.g. one controller horizon).
+    path : str
+        The file.
+    header : list of str
+        Column names, stripped.
+    header_line : int
+        Line number of the header (1-based).
+    rows : list of (int, list of str)
+        Each data row with its line number.
+    metadata : dict
+        ``# key: value`` lines.
+    sha256 : str
+        Checksum of the bytes read.
+    """
+
+    path: str
+    header: list[str]
+    header_line: int
+    rows: list[tuple[int, list[str]]]
+    metadata: dict[str, str]
+    sha256: str
+
+    def numbers(self, columns: dict[str, str]) -> dict[str, np.ndarray]:
+        """The named columns as floats: ``{name: values}`` for ``{name: header column}``.
+
+        Raises
+        ------
+        ProfileError
+            A row of the wrong width, a cell that is not a finite number (naming the
+            file, line and column).
+        """
+        idx = {name: self.header.index(col) for name, col in columns.items()}
+        data = np.empty((len(self.rows), len(idx)))
+        width = len(self.header)
+        for r, (lineno, cells) in enumerate(self.rows):
+            if len(cells) != width:
+                raise ProfileError(
+                    f"expected {width} fields, found {len(cells)}", file=self.path, line=lineno
+                )
+            for j, (name, i) in enumerate(idx.items()):
+                cell = cells[i].strip()
+                try:
+                    v = float(cell)
+                except ValueError:
+                    raise ProfileError(
+                        f"not a number: {cell!r}", file=self.path, line=lineno, column=columns[name]
+                    ) from None
+                if not math.isfinite(v):
+                    raise ProfileError(
+                        f"value must be finite, got {cell!r}",
+                        file=self.path,
+                        line=lineno,
+                        column=columns[name],
+                    )
+                data[r, j] = v
+        return {name: data[:, j] for j, name in enumerate(idx)}
+
+    @property
+    def lines(self) -> list[int]:
+        """Line number of each data row."""
+        return [ln for ln, _ in self.rows]
+
+
+#: Largest profile file read [bytes] (a day at 1 kHz with 16 columns is about 1 GB; a
+#: larger file, or an endless device, is refused before it fills the memory).
+MAX_FILE_BYTES = 1 << 30
+
+
+def read_table(path: str | Path, *, delimiter: str | None = None) -> Table:
+    """Read a CSV file once: metadata lines, header, rows; a byte-order mark is dropped.
+
+    ``delimiter`` None: a comma, unless the header holds none and a semicolon or a tab
+    separates it.
 
     Raises
     ------
     ProfileError
-        Naming the file, line and column: unreadable file, missing header or
-        columns, non-numeric, NaN or infinite values, time not strictly increasing,
-        too short, physically absurd magnitudes.
+        Unreadable, larger than :data:`MAX_FILE_BYTES`, not UTF-8, or without a header.
     """
     p = Path(path)
     try:
-        frame = Frame(frame)
-    except ValueError:
-        raise ProfileError(f"unknown frame {frame!r}; use 'flu' or 'frd'", file=str(p)) from None
-    try:
-        raw = p.read_bytes()
+        with open(p, "rb") as fh:
+            raw = fh.read(MAX_FILE_BYTES + 1)
     except OSError as exc:
         raise ProfileError(f"cannot read profile: {exc.strerror}", file=str(p)) from None
+    if len(raw) > MAX_FILE_BYTES:
+        raise ProfileError(f"larger than {MAX_FILE_BYTES >> 20} MiB; not a profile", file=str(p))
     try:
         text = raw.decode("utf-8-sig")  # a byte-order mark (spreadsheets) is dropped
     except UnicodeDecodeError:
         raise ProfileError("not a UTF-8 text file", file=str(p)) from None
-
     metadata: dict[str, str] = {}
     header: list[str] | None = None
     header_line = 0
@@ -321,14 +418,58 @@ def load_profile(
                 key, _, value = body.partition(":")
                 metadata[key.strip()] = value.strip()
             continue
-        cells = next(csv.reader([line]))
         if header is None:
-            header = [c.strip() for c in cells]
+            if delimiter is None:
+                delimiter = _delimiter(line)
+            header = [c.strip() for c in next(csv.reader([line], delimiter=delimiter))]
             header_line = lineno
         else:
-            rows.append((lineno, cells))
+            rows.append((lineno, next(csv.reader([line], delimiter=delimiter))))
     if header is None:
         raise ProfileError("no header row", file=str(p))
+    return Table(str(p), header, header_line, rows, metadata, hashlib.sha256(raw).hexdigest())
+
+
+def _delimiter(header: str) -> str:
+    if "," in header:
+        return ","
+    for d in (";", "\t"):
+        if d in header:
+            return d
+    return ","
+
+
+def load_profile(
+    path: str | Path, frame: Frame | str | None = None, *, min_duration: float = 0.0
+) -> Profile:
+    """Read and validate a profile CSV, or a JSBSim CSV log (recognised by its header).
+
+    Parameters
+    ----------
+    path
+        CSV file (docs/design.md §7), or JSBSim's own CSV output.
+    frame
+        ``"flu"`` or ``"frd"`` (y and z negated on reading). None: the file's
+        ``# frame:`` line, else FLU. A value that contradicts the file's line is refused.
+    min_duration
+        Shortest acceptable duration [s] (e.g. one controller horizon).
+
+    Raises
+    ------
+    ProfileError
+        Naming the file, line and column: unreadable file, missing header or
+        columns, non-numeric, NaN or infinite values, time not strictly increasing,
+        too short, physically absurd magnitudes, a contradicting frame.
+    """
+    table = read_table(path)
+    p = Path(path)
+    from atlas_mpc.profiles.importers import is_jsbsim_log, jsbsim_profile
+
+    if is_jsbsim_log(table.header):
+        _frame_of(table, frame, stated=Frame.FRD, what="a JSBSim log (FRD body axes)")
+        return check_profile(jsbsim_profile(table), min_duration=min_duration)
+    frame = _frame_of(table, frame)
+    header, header_line = table.header, table.header_line
     missing = [c for c in REQUIRED if c not in header]
     if missing:
         raise ProfileError(
@@ -339,32 +480,94 @@ def load_profile(
         raise ProfileError(
             f"duplicate column(s): {', '.join(sorted(dupes))}", file=str(p), line=header_line
         )
-    if len(rows) < 2:
+    if len(table.rows) < 2:
         raise ProfileError("needs at least two data rows", file=str(p))
     wanted = [c for c in (*REQUIRED, *OPTIONAL) if c in header]
-    col_index = {c: header.index(c) for c in wanted}
-    data = np.empty((len(rows), len(wanted)))
-    for r, (lineno, cells) in enumerate(rows):
-        if len(cells) != len(header):
-            raise ProfileError(
-                f"expected {len(header)} fields, found {len(cells)}", file=str(p), line=lineno
-            )
-        for j, c in enumerate(wanted):
-            cell = cells[col_index[c]].strip()
-            try:
-                v = float(cell)
-            except ValueError:
-                raise ProfileError(
-                    f"not a number: {cell!r}", file=str(p), line=lineno, column=c
-                ) from None
-            if not math.isfinite(v):
-                raise ProfileError(
-                    f"value must be finite, got {cell!r}", file=str(p), line=lineno, column=c
-                )
-            data[r, j] = v
-    cols = {c: data[:, j] for j, c in enumerate(wanted)}
-    lines = [ln for ln, _ in rows]
+    cols = table.numbers({c: c for c in wanted})
+    check_time(cols["t"], str(p), table.lines)
+    sign = np.array([1.0, -1.0, -1.0]) if frame is Frame.FRD else np.ones(3)
+    flips = (
+        {"dwy": -1, "dwz": -1, "theta": -1, "psi": -1, "vy": -1, "vz": -1}
+        if frame is Frame.FRD
+        else {}
+    )
+    profile = Profile(
+        t=cols["t"] - 0.0,
+        f_ref=np.column_stack([cols["fx"], cols["fy"], cols["fz"]]) * sign,
+        omega_ref=np.column_stack([cols["wx"], cols["wy"], cols["wz"]]) * sign,
+        extra={c: cols[c] * flips.get(c, 1) for c in OPTIONAL if c in cols},
+        metadata=table.metadata,
+        path=str(p),
+        sha256=table.sha256,
+        frame=frame,
+    )
+    return check_profile(profile, min_duration=min_duration, lines=table.lines)
 
+
+def _frame_of(
+    table: Table, frame: Frame | str | None, *, stated: Frame | None = None, what: str = ""
+) -> Frame:
+    """The frame to read ``table`` in: the argument, the file's ``# frame:`` line or FLU;
+    an argument that contradicts the file is refused, naming both."""
+    if frame is not None:
+        try:
+            frame = Frame(str(frame).lower())
+        except ValueError:
+            raise ProfileError(
+                f"unknown frame {frame!r}; use 'flu' or 'frd'", file=table.path
+            ) from None
+    line = table.metadata.get("frame")
+    if stated is None and line is not None:
+        try:
+            stated = Frame(line.strip().lower())
+        except ValueError:
+            raise ProfileError(
+                f"unknown frame {line!r} in its '# frame:' line; use flu or frd",
+                file=table.path,
+            ) from None
+        what = f"its '# frame: {line}' line"
+    if frame is not None and stated is not None and frame is not stated:
+        raise ProfileError(
+            f"--frame {frame.value} contradicts {what}; drop --frame (the file says "
+            f"{stated.value}) or correct the file",
+            file=table.path,
+        )
+    return frame or stated or Frame.FLU
+
+
+def check_time(t: np.ndarray, path: str, lines: list[int], *, column: str = "t") -> None:
+    """``t`` strictly increasing, naming the file, line and column where it is not."""
+    bad = np.nonzero(np.diff(t) <= 0)[0]
+    if bad.size:
+        i = bad[0] + 1
+        raise ProfileError(
+            f"time must be strictly increasing ({t[i]} after {t[i - 1]})",
+            file=path,
+            line=lines[i] if i < len(lines) else None,
+            column=column,
+        )
+
+
+def check_profile(
+    profile: Profile, *, min_duration: float = 0.0, lines: list[int] | None = None
+) -> Profile:
+    """Validate a profile's values (the checks of :func:`load_profile`); returns it.
+
+    ``lines`` are the file's line numbers of the samples, for the messages.
+
+    Raises
+    ------
+    ProfileError
+        Time not strictly increasing or too long or short, implausible magnitudes.
+    """
+    p = profile.path
+    n = profile.t.size
+    lines = lines if lines is not None and len(lines) == n else None
+    where = (lambda i: lines[i]) if lines else (lambda i: None)
+    cols = {"t": profile.t, **profile.extra}
+    cols.update({f"f{a}": profile.f_ref[:, i] for i, a in enumerate("xyz")})
+    cols.update({f"w{a}": profile.omega_ref[:, i] for i, a in enumerate("xyz")})
+    wanted = [c for c in (*REQUIRED, *OPTIONAL) if c in cols]
     t = cols["t"]
     bad = np.nonzero(np.diff(t) <= 0)[0]
     if bad.size:
@@ -372,7 +575,7 @@ def load_profile(
         raise ProfileError(
             f"time must be strictly increasing ({t[i]} after {t[i - 1]})",
             file=str(p),
-            line=lines[i],
+            line=where(i),
             column="t",
         )
     duration = float(t[-1] - t[0])
@@ -381,7 +584,7 @@ def load_profile(
             f"time spans {duration:g} s, more than {MAX_DURATION:g} s (a day); is the time "
             "column in seconds?",
             file=str(p),
-            line=lines[-1],
+            line=where(n - 1),
             column="t",
         )
     if duration < min_duration - 1e-9:
@@ -401,26 +604,7 @@ def load_profile(
                     f"physically implausible magnitude {cols[c][i]:g} (limit "
                     f"{limits[prefix]:g} in SI units; degrees or g given instead of SI?)",
                     file=str(p),
-                    line=lines[i],
+                    line=where(i),
                     column=c,
                 )
-
-    sign = np.array([1.0, -1.0, -1.0]) if frame is Frame.FRD else np.ones(3)
-    f_ref = np.column_stack([cols["fx"], cols["fy"], cols["fz"]]) * sign
-    omega_ref = np.column_stack([cols["wx"], cols["wy"], cols["wz"]]) * sign
-    flips = (
-        {"dwy": -1, "dwz": -1, "theta": -1, "psi": -1, "vy": -1, "vz": -1}
-        if frame is Frame.FRD
-        else {}
-    )
-    extra = {c: cols[c] * flips.get(c, 1) for c in OPTIONAL if c in cols}
-    return Profile(
-        t=t - 0.0,
-        f_ref=f_ref,
-        omega_ref=omega_ref,
-        extra=extra,
-        metadata=metadata,
-        path=str(p),
-        sha256=hashlib.sha256(raw).hexdigest(),
-        frame=frame,
-    )
+    return profile

@@ -1,0 +1,476 @@
+"""Simulators' logs in: JSBSim's own CSV output, and any CSV table with a column map,
+units and axes; both become a :class:`~atlas_mpc.profiles.core.Profile` in SI units and
+FLU body axes (docs/design.md §7).
+
+- **JSBSim** (:func:`jsbsim_profile`): the columns JSBSim's ``<output type="CSV">``
+  writes, by property path (``/fdm/jsbsim/accelerations/a-pilot-x-ft_sec2``, with or
+  without the ``/fdm/jsbsim/`` prefix, underscores or spaces as in its UDP labels) or
+  by its output groups' names (``P (deg/s)``). Specific force from the pilot
+  eye-point accelerations ``a-pilot-*-ft_sec2`` [ft/s²] or load factors
+  ``n-pilot-*-norm`` [g]; body rates ``velocities/[pqr]-rad_sec``; optional attitude
+  ``attitude/*-rad``, velocities ``velocities/[uvw]-fps`` (at the centre of gravity,
+  moved to the eye point with ``metrics/eyepoint-*-in`` and ``inertia/cg-*-in`` when
+  logged, or ``eyepoint``), and ``accelerations/gravity-ft_sec2``. Body axes FRD.
+- **CSV** (:func:`csv_profile`): ``columns`` maps profile columns to the log's,
+  ``units`` gives any unit pint reads, ``axes`` a named or signed-permutation axis
+  map (:mod:`atlas_mpc.profiles.axes`), ``eyepoint`` a lever arm from the point the
+  log describes (the centre of gravity) to the head.
+
+The lever arm (docs/design.md §5): ``f_head = f + α × r + ω × (ω × r)``,
+``v_head = v + ω × r``, with ``α`` the logged angular acceleration or ``dω/dt``.
+
+A first row written before the simulation settled (JSBSim writes one before trim)
+is dropped with a warning.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from atlas_mpc.errors import ProfileError, ProfileWarning
+from atlas_mpc.profiles.axes import AxisMap, parse_axes
+from atlas_mpc.profiles.core import OPTIONAL, REQUIRED, Profile, Table, read_table
+from atlas_mpc.profiles.units import COLUMN_KINDS, _items, si_factor
+
+FT = 0.3048  # [m/ft], exact
+INCH = 0.0254  # [m/in], exact
+JSBSIM_PREFIX = "/fdm/jsbsim/"
+#: A leading row whose |f| differs from the settled |f| after it by more than this
+#: fraction, while the rows after it agree within SETTLED_TOL, is a pre-trim row.
+PRE_TRIM_JUMP = 0.05
+SETTLED_TOL = 0.01
+SETTLED_ROWS = 5
+
+#: JSBSim properties (without the prefix) for each profile column, with their units,
+#: in order of preference; ``{a}`` is the axis letter of the property.
+_JSBSIM_PROPERTIES: dict[str, list[tuple[str, str]]] = {
+    "f": [("accelerations/a-pilot-{a}-ft_sec2", "ft/s^2"), ("accelerations/n-pilot-{a}-norm", "g")],
+    "w": [("velocities/{a}-rad_sec", "rad/s"), ("velocities/{a}-deg_sec", "deg/s")],
+    "dw": [("accelerations/{a}dot-rad_sec2", "rad/s^2")],
+    "angle": [("attitude/{a}-rad", "rad"), ("attitude/{a}-deg", "deg")],
+    "v": [("velocities/{a}-fps", "ft/s")],
+}
+#: JSBSim's output-group column names (FGOutputTextFile) for the same quantities.
+_JSBSIM_GROUPS: dict[str, list[tuple[str, str]]] = {
+    "w": [("{A} (deg/s)", "deg/s")],
+    "dw": [("{A} dot (deg/s^2)", "deg/s^2")],
+    "angle": [("{A} (deg)", "deg")],
+    "v": [("{A}Body", "ft/s")],
+}
+_AXIS_LETTERS = {
+    "f": ("x", "y", "z"),
+    "w": ("p", "q", "r"),
+    "dw": ("p", "q", "r"),
+    "angle": ("phi", "theta", "psi"),
+    "v": ("u", "v", "w"),
+}
+_PROFILE_COLUMNS = {
+    "f": ("fx", "fy", "fz"),
+    "w": ("wx", "wy", "wz"),
+    "dw": ("dwx", "dwy", "dwz"),
+    "angle": ("phi", "theta", "psi"),
+    "v": ("vx", "vy", "vz"),
+}
+
+
+@dataclass(frozen=True, eq=False)
+class ImportSpec:
+    """How a log's columns become a profile.
+
+    Attributes
+    ----------
+    columns : dict
+        Profile column → the log's column (``t``, ``fx`` … as in docs/design.md §7).
+    units : dict
+        Profile column → unit string (pint); SI where absent.
+    axes : AxisMap
+        The log's body axes.
+    eyepoint : (3,) ndarray or None
+        Head position relative to the point the log describes, in the log's axes
+        and units of ``eyepoint_unit`` (None: the log describes the head).
+    eyepoint_moves_force : bool
+        The lever arm applies to the specific force too (False where the log's
+        accelerations are already at the eye point, as JSBSim's ``a-pilot``).
+    source : str
+        ``# source:`` of the profile.
+    """
+
+    columns: Mapping[str, str]
+    units: Mapping[str, str] = field(default_factory=dict)
+    axes: AxisMap = field(default_factory=lambda: parse_axes("flu"))
+    eyepoint: np.ndarray | None = None
+    eyepoint_unit: str = "m"
+    eyepoint_moves_force: bool = True
+    source: str = "csv"
+    drop_pre_trim: bool = True
+
+
+def is_jsbsim_log(header: list[str]) -> bool:
+    """The header is JSBSim's CSV output: ``Time`` first, and JSBSim's names for a
+    specific force or a body rate."""
+    if not header or header[0] != "Time":
+        return False
+    names = {_jsbsim_name(c) for c in header}
+    for kind in ("f", "w"):
+        for pattern, _ in _JSBSIM_PROPERTIES[kind] + _JSBSIM_GROUPS.get(kind, []):
+            for a in _AXIS_LETTERS[kind]:
+                if pattern.format(a=a, A=a.upper()) in names:
+                    return True
+    return False
+
+
+def _jsbsim_name(column: str) -> str:
+    c = column.strip()
+    if c.startswith(JSBSIM_PREFIX):
+        c = c[len(JSBSIM_PREFIX) :]
+    return c.replace(" ", "_") if "/" in c else c
+
+
+def jsbsim_spec(table: Table, *, eyepoint: np.ndarray | None = None) -> ImportSpec:
+    """The :class:`ImportSpec` of a JSBSim CSV log (module docstring).
+
+    Raises
+    ------
+    ProfileError
+        No specific force or body rates among the columns (naming what is looked for).
+    """
+    by_name = {_jsbsim_name(c): c for c in table.header}
+    columns, units = {"t": by_name.get("Time", "Time")}, {"t": "s"}
+    for kind, targets in _PROFILE_COLUMNS.items():
+        for pattern, unit in _JSBSIM_PROPERTIES[kind] + _JSBSIM_GROUPS.get(kind, []):
+            names = [pattern.format(a=a, A=a.upper()) for a in _AXIS_LETTERS[kind]]
+            if all(n in by_name for n in names):
+                for target, n in zip(targets, names, strict=True):
+                    columns[target], units[target] = by_name[n], unit
+                break
+    for need, what in (("fx", "a-pilot-[xyz]-ft_sec2 or n-pilot-[xyz]-norm"),
+                       ("wx", "velocities/[pqr]-rad_sec")):  # fmt: skip
+        if need not in columns:
+            raise ProfileError(
+                f"a JSBSim log without {what}: add those properties to the <output> directive",
+                file=table.path,
+                line=table.header_line,
+            )
+    lever = _jsbsim_eyepoint(table, by_name)
+    if eyepoint is not None:
+        lever = np.asarray(eyepoint, float)
+    if "vx" in columns and lever is None:
+        for c in ("vx", "vy", "vz"):
+            columns.pop(c)
+        warnings.warn(
+            f"{table.path}: its velocities are the centre of gravity's and its "
+            "accelerations the eye point's; the velocity columns were left out (log "
+            "metrics/eyepoint-[xyz]-in and inertia/cg-[xyz]-in, or give --eyepoint, to "
+            "keep them for the kinematic check)",
+            ProfileWarning,
+            stacklevel=3,
+        )
+    return ImportSpec(
+        columns=columns,
+        units=units,
+        axes=parse_axes("frd"),
+        eyepoint=lever,
+        eyepoint_moves_force=False,  # a-pilot and n-pilot are at the eye point already
+        source="jsbsim",
+    )
+
+
+def _jsbsim_eyepoint(table: Table, by_name: dict[str, str]) -> np.ndarray | None:
+    """Eye point less centre of gravity in body FRD axes [m], from the structural-frame
+    columns (x aft, y right, z up, inches) where both are logged (their mean)."""
+    eye = [by_name.get(f"metrics/eyepoint-{a}-in") for a in "xyz"]
+    cg = [by_name.get(f"inertia/cg-{a}-in") for a in "xyz"]
+    if None in eye or None in cg:
+        return None
+    cols = table.numbers({f"e{i}": c for i, c in enumerate(eye)} | {f"c{i}": c for i, c in
+                         enumerate(cg)})  # fmt: skip
+    d = np.array([np.mean(cols[f"e{i}"] - cols[f"c{i}"]) for i in range(3)])
+    return d * np.array([-1.0, 1.0, -1.0]) * INCH  # structural → body FRD [m]
+
+
+def jsbsim_profile(table: Table, *, eyepoint: np.ndarray | None = None) -> Profile:
+    """A JSBSim CSV log (as read by :func:`~atlas_mpc.profiles.core.read_table`) as a
+    profile; ``eyepoint`` [m, FRD] overrides the logged lever arm."""
+    spec = jsbsim_spec(table, eyepoint=eyepoint)
+    extra_meta = {}
+    by_name = {_jsbsim_name(c): c for c in table.header}
+    if "accelerations/gravity-ft_sec2" in by_name:
+        g = table.numbers({"g": by_name["accelerations/gravity-ft_sec2"]})["g"]
+        extra_meta["gravity_m_s2"] = f"{float(np.mean(g)) * FT:.6f}"
+    return convert(table, spec, metadata=extra_meta)
+
+
+def parse_map(text: str | None) -> dict[str, str]:
+    """``"t=time,fx=ax"`` as ``{profile column: log column}``.
+
+    Raises
+    ------
+    ProfileError
+        A malformed item, or an unknown profile column.
+    """
+    out = {}
+    for col, log_col in _items(text, "--map"):
+        if col not in COLUMN_KINDS:
+            raise ProfileError(
+                f"unknown profile column {col!r}; columns: {', '.join(COLUMN_KINDS)}",
+                file="--map",
+            )
+        out[col] = log_col
+    return out
+
+
+def csv_spec(
+    table: Table,
+    *,
+    columns: Mapping[str, str] | None = None,
+    units: Mapping[str, str] | None = None,
+    axes: str | AxisMap = "flu",
+    eyepoint: np.ndarray | None = None,
+    eyepoint_unit: str = "m",
+) -> ImportSpec:
+    """The :class:`ImportSpec` of any CSV table: profile columns the map does not name
+    are taken from log columns of the same name.
+
+    Raises
+    ------
+    ProfileError
+        A required column neither mapped nor present, a mapped column not in the log.
+    """
+    mapping = {c: c for c in (*REQUIRED, *OPTIONAL) if c in table.header}
+    mapping.update(columns or {})
+    for c, log_col in mapping.items():
+        if log_col not in table.header:
+            raise ProfileError(
+                f"--map {c}={log_col}: the log has no column {log_col!r}; its columns: "
+                f"{', '.join(table.header)}",
+                file=table.path,
+                line=table.header_line,
+            )
+    missing = [c for c in REQUIRED if c not in mapping]
+    if missing:
+        raise ProfileError(
+            f"no column for {', '.join(missing)}: map them with --map "
+            f"{','.join(f'{c}=LOGCOLUMN' for c in missing)} (the log's columns: "
+            f"{', '.join(table.header)})",
+            file=table.path,
+            line=table.header_line,
+        )
+    unknown = [c for c in (units or {}) if c not in mapping]
+    if unknown:
+        raise ProfileError(f"--units names unmapped column(s): {', '.join(unknown)}")
+    return ImportSpec(
+        columns=mapping,
+        units=dict(units or {}),
+        axes=axes if isinstance(axes, AxisMap) else parse_axes(axes),
+        eyepoint=None if eyepoint is None else np.asarray(eyepoint, float),
+        eyepoint_unit=eyepoint_unit,
+        source="csv",
+    )
+
+
+def csv_profile(table: Table, **options) -> Profile:
+    """Any CSV table as a profile (:func:`csv_spec` for the options)."""
+    return convert(table, csv_spec(table, **options))
+
+
+def convert(
+    table: Table, spec: ImportSpec, *, metadata: Mapping[str, str] | None = None
+) -> Profile:
+    """Apply ``spec`` to ``table``: units to SI, axes to FLU, the lever arm, the
+    pre-trim row; the profile is validated as :func:`~atlas_mpc.profiles.load_profile`
+    validates a file.
+
+    Raises
+    ------
+    ProfileError
+        Naming the file, line and column of a bad value, or the option at fault.
+    """
+    from atlas_mpc.profiles.core import Frame, check_profile, check_time
+    from atlas_mpc.profiles.units import SI_UNITS
+
+    if len(table.rows) < 2:
+        raise ProfileError("needs at least two data rows", file=table.path)
+    raw = table.numbers(dict(spec.columns))
+    si = {}
+    for c, values in raw.items():
+        kind = COLUMN_KINDS[c]
+        unit = spec.units.get(c, SI_UNITS[kind])
+        si[c] = values * si_factor(unit, kind, where=f"{table.path}: column {spec.columns[c]}")
+    check_time(si["t"], table.path, table.lines, column=spec.columns["t"])
+    vec = {k: np.column_stack([si[c] for c in cols]) for k, cols in _PROFILE_COLUMNS.items()
+           if all(c in si for c in cols)}  # fmt: skip
+    notes: list[str] = []
+    out = {
+        "f": spec.axes.polar(vec["f"]),
+        "w": spec.axes.axial(vec["w"]),
+        **({"dw": spec.axes.axial(vec["dw"])} if "dw" in vec else {}),
+        **({"v": spec.axes.polar(vec["v"])} if "v" in vec else {}),
+    }
+    if "angle" in vec:
+        signs = spec.axes.euler_signs
+        if signs is None:
+            notes.append(f"attitude columns left out: axes {spec.axes.name!r} is no FLU/FRD map")
+        else:
+            out["angle"] = np.unwrap(vec["angle"], axis=0) * signs
+    if spec.eyepoint is not None:
+        _move_to_head(out, si["t"], spec)
+    first = _settled_start(out["f"])
+    if first:
+        notes.append(
+            f"dropped {first} leading row(s) (from line {table.lines[0]}): |f| "
+            f"{np.linalg.norm(out['f'][0]):.3f} m/s^2 there against the settled "
+            f"{np.linalg.norm(out['f'][first]):.3f} after it (a row written before trim)"
+        )
+    for note in notes:
+        warnings.warn(f"{table.path}: {note}", ProfileWarning, stacklevel=3)
+    t = si["t"][first:]
+    extra = {}
+    for k in ("dw", "angle", "v"):
+        if k in out:
+            extra.update({c: out[k][first:, i] for i, c in enumerate(_PROFILE_COLUMNS[k])})
+    meta = {
+        **table.metadata,
+        "frame": "flu",
+        "units": "t [s], f [m/s^2], w [rad/s], dw [rad/s^2], angles [rad], v [m/s]",
+        "source": table.metadata.get("source", spec.source),
+        "imported_from": f"{Path(table.path).name} ({spec.source}, sha256 {table.sha256[:12]})",
+        "import": describe(spec),
+        **({"time_offset_s": repr(float(t[0]))} if t[0] != 0 else {}),
+        **(metadata or {}),
+    }
+    profile = Profile(
+        t=t - t[0],
+        f_ref=out["f"][first:],
+        omega_ref=out["w"][first:],
+        extra=extra,
+        metadata=meta,
+        path=table.path,
+        sha256=table.sha256,
+        frame=Frame.FLU,
+    )
+    return check_profile(profile, lines=table.lines[first:])
+
+
+def _move_to_head(out: dict[str, np.ndarray], t: np.ndarray, spec: ImportSpec) -> None:
+    """The lever arm (docs/design.md §5): ``f += α × r + ω × (ω × r)``, ``v += ω × r``."""
+    r = spec.axes.polar(spec.eyepoint * si_factor(spec.eyepoint_unit, "length", where="--eyepoint"))
+    w = out["w"]
+    if spec.eyepoint_moves_force:
+        alpha = out["dw"] if "dw" in out else np.gradient(w, t, axis=0)
+        out["f"] = out["f"] + np.cross(alpha, r) + np.cross(w, np.cross(w, r))
+    if "v" in out:
+        out["v"] = out["v"] + np.cross(w, r)
+
+
+def _settled_start(f: np.ndarray) -> int:
+    """How many leading rows to drop: 1 where the first row's |f| jumps by more than
+    :data:`PRE_TRIM_JUMP` from the :data:`SETTLED_ROWS` rows after it, which agree
+    among themselves within :data:`SETTLED_TOL` (JSBSim writes a row before trim)."""
+    if f.shape[0] < SETTLED_ROWS + 2:
+        return 0
+    mag = np.linalg.norm(f, axis=1)
+    after = mag[1 : 1 + SETTLED_ROWS]
+    ref = float(np.median(after))
+    if ref <= 0 or np.ptp(after) > SETTLED_TOL * ref:
+        return 0
+    return int(abs(mag[0] - ref) > PRE_TRIM_JUMP * ref)
+
+
+def describe(spec: ImportSpec) -> str:
+    """The options of an import, as one line for the profile's ``# import:`` record."""
+    parts = [f"map {','.join(f'{k}={v}' for k, v in spec.columns.items())}"]
+    if spec.units:
+        parts.append(f"units {','.join(f'{k}={v}' for k, v in spec.units.items())}")
+    parts.append(f"axes {spec.axes.name}")
+    if spec.eyepoint is not None:
+        e = ",".join(f"{x:g}" for x in spec.eyepoint)
+        parts.append(f"eyepoint {e} {spec.eyepoint_unit}")
+    return "; ".join(parts)
+
+
+def parse_vector(text: str, option: str) -> np.ndarray:
+    """``"x,y,z"`` as three finite floats."""
+    try:
+        v = np.array([float(x) for x in text.split(",")])
+    except ValueError:
+        v = np.array([])
+    if v.shape != (3,) or not np.all(np.isfinite(v)):
+        raise ProfileError(f"{option}: expected three numbers x,y,z, got {text!r}")
+    return v
+
+
+def import_log(fmt: str, path: str | Path, **options) -> Profile:
+    """Read a simulator's log: ``fmt`` ``"jsbsim"`` (options: ``eyepoint``) or
+    ``"csv"`` (options of :func:`csv_spec`, and ``delimiter``).
+
+    Raises
+    ------
+    ProfileError
+        An unknown format, a bad option, or a bad value in the log.
+    """
+    if fmt == "jsbsim":
+        table = read_table(path)
+        if not is_jsbsim_log(table.header):
+            raise ProfileError(
+                "not JSBSim's CSV output: its header does not start with Time and name "
+                "accelerations/a-pilot-* or velocities/[pqr]-rad_sec properties",
+                file=str(path),
+                line=table.header_line,
+            )
+        return jsbsim_profile(table, **options)
+    if fmt == "csv":
+        delimiter = options.pop("delimiter", None)
+        return csv_profile(read_table(path, delimiter=delimiter), **options)
+    raise ProfileError(f"unknown log format {fmt!r}; use jsbsim or csv")
+
+
+def save_profile(profile: Profile, path: str | Path, *, force: bool = False) -> Path:
+    """Write ``profile`` as a profile CSV with its ``#`` metadata, every value to full
+    precision (it reads back bit for bit), atomically; an existing ``path`` is
+    replaced only with ``force``.
+
+    Raises
+    ------
+    OutputError
+        ``path`` exists (without ``force``), is a directory, or cannot be written.
+    """
+    import os
+    import tempfile
+
+    from atlas_mpc.errors import OutputError
+
+    p = Path(path)
+    if p.is_dir():
+        raise OutputError("is a directory; give a file name for the profile", path=str(p))
+    if p.exists() and not force:
+        raise OutputError("exists; pass --force to replace it", path=str(p))
+    cols = {"t": profile.t}
+    cols.update({f"f{a}": profile.f_ref[:, i] for i, a in enumerate("xyz")})
+    cols.update({f"w{a}": profile.omega_ref[:, i] for i, a in enumerate("xyz")})
+    cols.update({c: profile.extra[c] for c in OPTIONAL if c in profile.extra})
+    meta = {k: v.replace("\n", " ") for k, v in profile.metadata.items()}
+    lines = [f"# {k}: {v}" for k, v in meta.items()]
+    lines.append(",".join(cols))
+    data = np.column_stack(list(cols.values()))
+    lines.extend(",".join(repr(float(x)) for x in row) for row in data)
+    try:
+        p.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
+    except OSError as exc:
+        raise OutputError(f"cannot write: {exc.strerror}", path=str(p)) from None
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write("\n".join(lines) + "\n")
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, p)
+    except OSError as exc:
+        raise OutputError(f"cannot write: {exc.strerror}", path=str(p)) from None
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return p
