@@ -550,6 +550,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     import warnings
 
     args = build_parser().parse_args(argv)
+    shown = warnings.showwarning
     warnings.showwarning = _show_warning
     try:
         previous = signal.signal(signal.SIGTERM, _on_sigterm)
@@ -585,6 +586,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
         return 3
     finally:
+        warnings.showwarning = shown
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
 

@@ -128,7 +128,8 @@ def _jsbsim_name(column: str) -> str:
     c = column.strip()
     if c.startswith(JSBSIM_PREFIX):
         c = c[len(JSBSIM_PREFIX) :]
-    return c.replace(" ", "_") if "/" in c else c
+    # UDP labels write a property's underscores as spaces; group names keep theirs
+    return c.replace(" ", "_") if "/" in c and "(" not in c else c
 
 
 def jsbsim_spec(table: Table, *, eyepoint: np.ndarray | None = None) -> ImportSpec:
