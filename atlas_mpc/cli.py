@@ -139,6 +139,11 @@ def _cmd_import(args: argparse.Namespace) -> int:
             "names its own columns, units and axes"
         )
     profile = import_log(args.format, args.log, **options)
+    if args.vehicle is not None:
+        import dataclasses
+
+        meta = {**profile.metadata, "vehicle": args.vehicle}
+        profile = dataclasses.replace(profile, metadata=meta)
     out = save_profile(profile, args.out, force=args.force)
     print(
         f"wrote {out}: {profile.t.size} samples over {profile.duration:.3f} s, FLU axes, SI "
@@ -511,6 +516,11 @@ def _import_parser(sub) -> None:
     )
     p.add_argument("--eyepoint-unit", default="m", help="unit of --eyepoint (default m)")
     p.add_argument("--delimiter", help="csv field separator (default: , or ; or tab)")
+    p.add_argument(
+        "--vehicle",
+        choices=["car", "aircraft", "any"],
+        help="record the vehicle class ('# vehicle:'), for the plausibility limits",
+    )
     p.set_defaults(func=_cmd_import)
 
 

@@ -342,6 +342,21 @@ def test_degrees_per_second_read_as_radians_is_caught(tmp_path, capsys):
     assert report.peak_omega == pytest.approx(cols["yaw_rate"].max())
     assert main(["cue", str(out), "--out", str(tmp_path / "run")]) == 2
     assert "looks like deg/s" in capsys.readouterr().err
+    raw = tmp_path / "raw.csv"
+    main(
+        [
+            "import",
+            "csv",
+            str(tmp_path / "car.csv"),
+            "--out",
+            str(raw),
+            "--map",
+            CAR_MAP,
+            "--vehicle",
+            "car",
+        ]
+    )
+    assert "# vehicle: car" in raw.read_text()
 
 
 def test_g_units_and_an_frd_file_read_as_flu_are_caught(tmp_path):

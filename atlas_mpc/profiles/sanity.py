@@ -35,7 +35,8 @@ UNIT_MATCH_TOL = 0.05
 VEHICLE_LIMITS = {
     "car": {"omega": 3.0, "force": 30.0},  # 172 °/s; 3 g with gravity
     "aircraft": {"omega": 7.0, "force": 100.0},  # 400 °/s roll; 10 g
-    "any": {"omega": 20.0, "force": 120.0},
+    # a vehicle of no stated class: an aerobatic aircraft's rates; 12 g
+    "any": {"omega": 7.0, "force": 120.0},
 }
 
 
