@@ -1,22 +1,61 @@
 """atlas_mpc — model-predictive motion cueing for the Atlas spherical motion platform.
 
 The package turns vehicle-simulation acceleration profiles (specific force and
-angular velocity, vehicle FLU body axes) into wheel torque commands for the Atlas
-sphere. See ``README.md`` and ``docs/design.md`` for frames and equations.
+angular velocity, vehicle FLU body axes) into wheel torque and gantry commands for
+the Atlas platform. See ``README.md`` ("Python API") and ``docs/design.md`` for frames
+and equations.
+
+The public API, importable from here (loaded on first use, so ``import atlas_mpc``
+stays cheap and changes nothing process-wide; the real-time process settings are the
+opt-in :func:`atlas_mpc.process.realtime_process_settings`):
+
+- configuration: :class:`Config` (``Config().replace("mpc.preview", "hold")``),
+  :func:`load_config`;
+- profiles: :class:`Profile` (validated on construction), :func:`load_profile` (a
+  profile CSV or JSBSim's CSV output), :func:`import_log` (a simulator's log with a
+  column map, units and axes), :func:`sanity_check`, :func:`bundled_profiles`;
+- jobs: :func:`cue` (one closed-loop run; takes a Profile, a file or a bundled
+  name), :func:`compare`, :func:`omct`, :func:`make_controller`, :func:`simulate`;
+- results: :class:`CueRun`, :class:`RunMetrics`, :class:`SimulationResult`.
 """
 
-import os
+from importlib import import_module
 from importlib.metadata import PackageNotFoundError, version
-
-# The controller's linear algebra is on matrices of a few hundred rows, where a second
-# BLAS thread only adds jitter to the 10 ms loop (a step's worst case fell from 22 to
-# 7.5 ms on the 2-core machine). Effective when atlas_mpc is imported before NumPy (the
-# CLI, the benchmarks); an explicit OPENBLAS_NUM_THREADS wins.
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 try:
     __version__ = version("atlas_mpc")
 except PackageNotFoundError:  # pragma: no cover - running from a source tree
     __version__ = "0.0.0+unknown"
 
-__all__ = ["__version__"]
+#: Public name → the module that defines it.
+_API = {
+    "Config": "atlas_mpc.config",
+    "load_config": "atlas_mpc.config",
+    "Profile": "atlas_mpc.profiles",
+    "load_profile": "atlas_mpc.profiles",
+    "bundled_profiles": "atlas_mpc.profiles",
+    "import_log": "atlas_mpc.profiles.importers",
+    "sanity_check": "atlas_mpc.profiles.sanity",
+    "cue": "atlas_mpc.jobs",
+    "compare": "atlas_mpc.jobs",
+    "omct": "atlas_mpc.jobs",
+    "make_controller": "atlas_mpc.jobs",
+    "CueRun": "atlas_mpc.jobs",
+    "simulate": "atlas_mpc.simulation",
+    "SimulationResult": "atlas_mpc.simulation",
+    "RunMetrics": "atlas_mpc.metrics",
+}
+
+__all__ = ["__version__", *_API]
+
+
+def __getattr__(name: str):
+    if name in _API:
+        value = getattr(import_module(_API[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'atlas_mpc' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)

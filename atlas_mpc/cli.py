@@ -559,6 +559,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     import signal
     import warnings
 
+    from atlas_mpc.process import realtime_process_settings
+
+    realtime_process_settings()
     args = build_parser().parse_args(argv)
     shown = warnings.showwarning
     warnings.showwarning = _show_warning

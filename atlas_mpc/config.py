@@ -805,6 +805,48 @@ class Config:
                 value=m.mass_uncertainty,
             )
 
+    def replace(self, *pairs: Any) -> Config:
+        """A copy with fields changed by dotted key, validated as a file's values are:
+        ``cfg.replace("mpc.preview", "hold", "mpc.horizon_steps", 12)`` or
+        ``cfg.replace({"mpc.preview": "hold"})``. A ``_deg`` key of the TOML tables
+        (``"platform.alpha_deg"``) takes degrees.
+
+        Raises
+        ------
+        ConfigError
+            An unknown table or key, an odd number of arguments, or an invalid value.
+        """
+        if len(pairs) == 1 and isinstance(pairs[0], Mapping):
+            items = list(pairs[0].items())
+        elif len(pairs) % 2 == 0:
+            items = list(zip(pairs[0::2], pairs[1::2], strict=True))
+        else:
+            raise ConfigError("replace takes key, value pairs or one mapping")
+        tables: dict[str, dict[str, Any]] = {}
+        for key, value in items:
+            table, sep, name = str(key).partition(".")
+            if not sep or table not in _SECTIONS:
+                raise ConfigError(
+                    f"expected 'table.key' with a table of {', '.join(_SECTIONS)}", field=str(key)
+                )
+            tables.setdefault(table, {})[name] = value
+        changes = {}
+        for table, values in tables.items():
+            deg = _SECTIONS[table][1]
+            current = getattr(self, table)
+            known = {f.name for f in dataclasses.fields(current) if f.init}
+            fixed = {}
+            for name, value in values.items():
+                if name in deg:
+                    target = deg[name][0]
+                    fixed[target] = _degrees_to_radians(value, f"{table}.{name}")
+                elif name in known:
+                    fixed[name] = value
+                else:
+                    raise ConfigError("unknown key", field=f"{table}.{name}")
+            changes[table] = dataclasses.replace(current, **fixed)
+        return dataclasses.replace(self, **changes)
+
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> Config:
         """Inverse of :meth:`to_dict` (SI units, radians), e.g. from a ``run.json``."""
@@ -857,6 +899,19 @@ _SECTIONS: dict[str, tuple[type, Mapping[str, tuple[str, bool]]]] = {
     "washout": (WashoutParams, {"tilt_max_deg": ("tilt_max", False)}),
     "lqr": (LqrParams, {}),
 }
+
+
+def _degrees_to_radians(value: Any, key: str) -> Any:
+    """Degrees (a number, or a sequence of numbers) in radians; refused by its own key."""
+
+    def one(v: Any) -> float:
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+            raise ConfigError("must be a finite number of degrees", field=key, value=v)
+        return math.radians(v)
+
+    if isinstance(value, list | tuple):
+        return tuple(one(v) for v in value)
+    return one(value)
 
 
 def config_from_dict(data: Mapping[str, Any], *, file: str | None = None, base: Any = None) -> Any:

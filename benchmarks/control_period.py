@@ -13,6 +13,10 @@ samples as the 100 Hz controller's. (Its E on its own
 
 from __future__ import annotations
 
+from atlas_mpc.process import realtime_process_settings
+
+realtime_process_settings()  # before NumPy is imported
+
 import argparse
 import dataclasses
 import sys

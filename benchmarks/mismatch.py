@@ -11,6 +11,10 @@ the four of reports/bundled. Default configuration otherwise (rti, 100 Hz, N = 1
 
 from __future__ import annotations
 
+from atlas_mpc.process import realtime_process_settings
+
+realtime_process_settings()  # before NumPy is imported
+
 import argparse
 import concurrent.futures as cf
 import dataclasses

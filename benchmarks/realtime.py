@@ -12,6 +12,10 @@ and E. Default profiles: every CSV in ``cueing_profiles/``.
 
 from __future__ import annotations
 
+from atlas_mpc.process import realtime_process_settings
+
+realtime_process_settings()  # before NumPy is imported
+
 import argparse
 import dataclasses
 import json

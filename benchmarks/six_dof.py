@@ -15,6 +15,10 @@ workspace utilisation. Default profiles: the four of reports/bundled.
 
 from __future__ import annotations
 
+from atlas_mpc.process import realtime_process_settings
+
+realtime_process_settings()  # before NumPy is imported
+
 import argparse
 import dataclasses
 import json

@@ -21,7 +21,6 @@ Per step ``k``:
 
 from __future__ import annotations
 
-import functools
 import time
 from dataclasses import dataclass
 
@@ -91,29 +90,6 @@ class ReferencePreview:
         return y, u_seq[:, 3:6].copy()
 
 
-@functools.cache
-def _keep_temporaries_on_the_heap() -> None:
-    """Ask glibc's allocator to serve large blocks from the heap and keep freed memory.
-
-    The condensed QP's temporaries are a few hundred kB each, above glibc's default
-    mmap threshold: every step would map and unmap them, and the page faults of fresh
-    mappings were the largest source of step-time outliers (steps of 10–30 ms among
-    2.5 ms ones). Process-wide, and a no-op where the C library is not glibc.
-    """
-    import ctypes
-    import ctypes.util
-
-    try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
-        mallopt = libc.mallopt
-    except (OSError, AttributeError):
-        return
-    M_TRIM_THRESHOLD, M_TOP_PAD, M_MMAP_THRESHOLD = -1, -2, -3  # glibc's malloc.h
-    mallopt(M_MMAP_THRESHOLD, 64 << 20)
-    mallopt(M_TRIM_THRESHOLD, 256 << 20)
-    mallopt(M_TOP_PAD, 64 << 20)
-
-
 def _steady_age(u_ref: np.ndarray, dt: float) -> np.ndarray:
     """How long the reference has been steady at each step [s], from the past alone (a
     real-time loop knows as much): reset where a channel moved faster than
@@ -154,7 +130,6 @@ class MpcController:
         solver: NlpSolver | RtiSolver | None = None,
     ) -> None:
         self.config = config
-        _keep_temporaries_on_the_heap()
         self.problem = problem or build_problem(config)
         self.solver = solver or make_solver(self.problem, config.solver)
         u_ref = np.hstack([profile.f_ref, profile.omega_ref])

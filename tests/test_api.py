@@ -1,0 +1,139 @@
+"""The Python front door: the curated API, Config.replace, Profile validated on
+construction, cue on an in-memory Profile, and nothing process-wide changed by importing
+the package or building a controller."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import runpy
+import subprocess
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import atlas_mpc
+from atlas_mpc.errors import ConfigError, ProfileError
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_public_api_is_importable_from_the_package():
+    for name in atlas_mpc.__all__:
+        assert getattr(atlas_mpc, name) is not None, name
+    assert atlas_mpc.cue.__module__ == "atlas_mpc.jobs"
+    with pytest.raises(AttributeError):
+        atlas_mpc.not_a_name  # noqa: B018
+
+
+def test_import_and_building_a_controller_change_nothing_process_wide():
+    """In a fresh interpreter: importing atlas_mpc loads no NumPy and sets no
+    environment variable; building an MPC leaves the environment, the garbage
+    collector, the warning hook and CasADi's NumPy mode as they were, and does not
+    apply the real-time settings (they are opt-in)."""
+    code = """
+import gc, json, os, sys, warnings
+env0, hook0 = dict(os.environ), warnings.showwarning
+import atlas_mpc
+out = {"numpy_on_import": "numpy" in sys.modules, "env_on_import": dict(os.environ) != env0}
+import casadi as ca
+mode0 = ca.GlobalOptions.getNumpyMode() if hasattr(ca.GlobalOptions, "getNumpyMode") else None
+from atlas_mpc.process import realtime_process_settings
+cfg = atlas_mpc.Config().replace("mpc.horizon_steps", 6, "mpc.dt", 0.05, "mpc.control_period", 0.05)
+prof = atlas_mpc.load_profile(atlas_mpc.profiles.resolve_profile("synthetic_zero")).resample(0.05)
+ctrl = atlas_mpc.make_controller("mpc", cfg, prof)
+out.update(
+    env_after=dict(os.environ) == env0,
+    gc=gc.isenabled(),
+    hook=warnings.showwarning is hook0,
+    numpy_mode=(ca.GlobalOptions.getNumpyMode() if mode0 is not None else None) == mode0,
+    settings_applied=realtime_process_settings.cache_info().currsize,
+)
+print(json.dumps(out))
+"""
+    env = {"PATH": "/usr/bin:/bin", "ATLAS_MPC_COMPILE": "0", "HOME": str(Path.home())}
+    r = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=300, env=env
+    )
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    assert out == {
+        "numpy_on_import": False,
+        "env_on_import": False,
+        "env_after": True,
+        "gc": True,
+        "hook": True,
+        "numpy_mode": True,
+        "settings_applied": 0,
+    }
+
+
+def test_config_replace_equals_nested_dataclass_replace():
+    base = atlas_mpc.Config()
+    nested = dataclasses.replace(
+        base,
+        mpc=dataclasses.replace(base.mpc, horizon_steps=12, preview=atlas_mpc.config.Preview.HOLD),
+        platform=dataclasses.replace(base.platform, alpha=np.radians(38.0)),
+    )
+    got = base.replace("mpc.horizon_steps", 12, "mpc.preview", "hold", "platform.alpha_deg", 38)
+    assert got == nested
+    assert base.replace({"mpc.horizon_steps": 12}).mpc.horizon_steps == 12
+    assert base.mpc.horizon_steps == 16  # immutable: a copy
+    cases = [
+        (("mpc.nope", 1), "unknown key"),
+        (("nope.x", 1), "table.key"),
+        (("mpc.horizon_steps", -3), "positive integer"),
+        (("platform.alpha_deg", True), "degrees"),
+        (("mpc.horizon_steps",), "pairs"),
+    ]
+    for args, message in cases:
+        with pytest.raises(ConfigError, match=message):
+            base.replace(*args)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"t": [0, 0], "f_ref": [[0, 0, 9.8]] * 2, "omega_ref": [[0, 0, 0]] * 2}, "increasing"),
+        ({"t": [0, 1], "f_ref": [[0, 0, 9.8]] * 2, "omega_ref": "x"}, "numeric"),
+        ({"t": [0, 1], "f_ref": [[0, 0, 9.8]] * 3, "omega_ref": [[0, 0, 0]] * 2}, "shape"),
+        ({"t": [0], "f_ref": [[0, 0, 9.8]], "omega_ref": [[0, 0, 0]]}, "two samples"),
+        ({"t": [0, 1], "f_ref": [[0, 0, np.nan]] * 2, "omega_ref": [[0, 0, 0]] * 2}, "NaN"),
+    ],
+)
+def test_profile_is_validated_on_construction(kwargs, message):
+    with pytest.raises(ProfileError, match=message):
+        atlas_mpc.Profile(**kwargs)
+
+
+def test_cue_takes_an_in_memory_profile_and_warns_about_resampling():
+    """cue resamples a Profile itself and warns as the CLI does: a 40 Hz vibration of
+    0.5 m/s² on a 200 Hz profile is removed by the anti-alias filter at the 20 Hz grid."""
+    t = np.arange(0, 3.0 + 1e-9, 0.005)
+    f = np.column_stack(
+        [0.5 * np.sin(2 * np.pi * 40 * t), np.zeros_like(t), np.full_like(t, 9.80665)]
+    )
+    prof = atlas_mpc.Profile(t=t, f_ref=f, omega_ref=np.zeros((t.size, 3)), path="vib")
+    cfg = atlas_mpc.Config().replace(
+        "mpc.horizon_steps", 8, "mpc.dt", 0.05, "mpc.control_period", 0.05
+    )
+    with pytest.warns(atlas_mpc.errors.ResamplingWarning, match="fx"):
+        run = atlas_mpc.cue(prof, config=cfg, controller="lqr")
+    assert run.result.t[1] - run.result.t[0] == pytest.approx(0.05)
+    assert isinstance(run.metrics, atlas_mpc.RunMetrics) and run.out_dir is None
+
+
+@pytest.mark.slow
+def test_example_tuning_script_runs_and_each_weight_helps_its_channel(capsys):
+    """examples/tune_weights.py on a specific-force step and a roll-rate step: doubling a
+    channel's tracking weight lowers E on the profile that excites that channel."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ns = runpy.run_path(str(REPO / "examples" / "tune_weights.py"))
+    table = ns["main"](["synthetic_step_fx", "synthetic_step_wx", "--seconds", "3"])
+    assert "| default |" in capsys.readouterr().out
+    assert table["force x2"]["synthetic_step_fx"] < table["default"]["synthetic_step_fx"]
+    assert table["rotation x2"]["synthetic_step_wx"] < table["default"]["synthetic_step_wx"]
