@@ -7,6 +7,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 from atlas_mpc.cli import main
 
@@ -121,6 +122,7 @@ def test_cue_baseline_controllers(tmp_path):
         assert (out / "commands.csv").exists() and (out / "trajectory.csv").exists()
 
 
+@pytest.mark.slow
 def test_compare_writes_metrics_and_headless_report(tmp_path):
     """`compare` runs every controller on every profile (two worker processes), writes
     metrics.json and a self-contained report.html naming every profile and controller."""

@@ -225,6 +225,7 @@ def test_compare_into_a_directory_of_user_files_is_refused(tmp_path, capsys):
     assert _snapshot(out) == {"mine.txt": b"x"}
 
 
+@pytest.mark.slow
 def test_sigterm_during_compare_stops_the_workers_and_leaves_nothing(tmp_path):
     """SIGTERM to the `compare` parent ends the run (exit 143); its worker processes end
     with it (nothing is written afterwards) and no partial output remains."""

@@ -103,6 +103,7 @@ def test_mpc_point_runs_in_real_time_mode_within_limits():
     assert math.isfinite(pt.gain) and pt.violations == 0
 
 
+@pytest.mark.slow
 def test_omct_writes_table_json_figures_and_report(tmp_path):
     """`omct` writes omct.csv (the documented columns, one row per point), omct.json
     (settings, amplitudes, configuration, version), one figure per row group and a

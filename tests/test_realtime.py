@@ -59,6 +59,7 @@ def test_rti_on_linear_problem_equals_ipopt(qp_solver):
 
 @pytest.mark.parametrize("graded", [False, True], ids=["uniform", "graded"])
 @pytest.mark.parametrize("qp_solver", ["daqp", "hpipm"])
+@pytest.mark.slow
 def test_sqp_iterations_converge_to_ipopt_on_nonlinear_problem(qp_solver, graded):
     """Iterated Gauss–Newton SQP reaches IPOPT's optimum of the full 6-DOF NLP, with
     either QP solver, on the uniform and on a graded shooting grid."""
@@ -76,6 +77,7 @@ def test_sqp_iterations_converge_to_ipopt_on_nonlinear_problem(qp_solver, graded
     np.testing.assert_allclose(tau_sqp, tau_ref, atol=SQP_TOL * pr.torque_scale)
 
 
+@pytest.mark.slow
 def test_rti_closed_loop_keeps_limits_and_tracks():
     """The real-time preset in closed loop on a hard roll step: no violation, close to IPOPT's E."""
     prof = roll_step_profile()
@@ -97,6 +99,7 @@ def test_rti_closed_loop_keeps_limits_and_tracks():
 QP_CROSS_TOL = 1e-6
 
 
+@pytest.mark.slow
 def test_condensed_qp_step_equals_the_sparse_one_with_active_limits():
     """At a point where many limits bind (mid roll step, 6-DOF, graded grid), the
     condensed QP's step solved by DAQP equals the sparse multiple-shooting QP's solved
@@ -246,6 +249,7 @@ def test_no_compiler_falls_back_with_warning(monkeypatch):
 
 
 @pytest.mark.parametrize("gantry", [False, True], ids=["3dof", "6dof"])
+@pytest.mark.slow
 def test_dompc_implementation_matches_ipopt(gantry):
     """do-mpc on the same problem (built from its per-stage view) gives IPOPT's closed loop.
     Sphere only: the same E to 1e-4 and torques within 0.5 N·m (do-mpc puts the

@@ -136,6 +136,7 @@ def _key(rows):
     ]
 
 
+@pytest.mark.slow
 def test_local_and_dask_sweeps_agree(tmp_path, short_profile):
     """A 4-trial sweep gives the same trials (parameters, E, skid utilisation) in local
     worker processes and on an in-process Dask LocalCluster, for the same seed."""
@@ -155,6 +156,7 @@ def test_local_and_dask_sweeps_agree(tmp_path, short_profile):
     assert local.pareto_png.stat().st_size > 10_000
 
 
+@pytest.mark.slow
 def test_resume_continues_without_repeating(tmp_path, short_profile):
     """Rerunning continues the study: finished trials are kept as they were, a trial left
     in flight by an interruption is marked failed ('interrupted'), and only the missing
@@ -177,6 +179,7 @@ def test_resume_continues_without_repeating(tmp_path, short_profile):
         tune(_settings(out, short_profile, trials=4, seed=6))
 
 
+@pytest.mark.slow
 def test_failed_trials_are_recorded_not_raised(tmp_path, short_profile):
     """A trial that times out, or whose values are invalid, is recorded with its reason;
     the sweep finishes."""
@@ -197,6 +200,7 @@ def test_failed_trials_are_recorded_not_raised(tmp_path, short_profile):
     assert row["status"] == "failed" and "constraint_margin" in row["reason"]
 
 
+@pytest.mark.slow
 def test_grid_sampler_covers_the_grid(tmp_path, short_profile):
     """--sampler grid evaluates every grid point once (and no more)."""
     from dataclasses import replace
