@@ -632,3 +632,64 @@ def test_shipped_defaults_file_is_the_default_configuration(capsys, tmp_path):
     out = tmp_path / "mine.toml"
     out.write_text(capsys.readouterr().out)
     assert load_config(out) == Config()
+
+
+def _hostile_gantry_run(steps: int, seed: int):
+    """The LQR through the safety layer on a white-noise reference (±115 m/s², ±19 rad/s):
+    the commands it asks for drive the gantry to its recoverability boundary, where the
+    contact limit must not take the brake out of a braking axis."""
+    from atlas_mpc.jobs import make_controller
+
+    rng = np.random.default_rng(seed)
+    t = np.arange(steps) * 0.05
+    f = rng.uniform(-115, 115, size=(t.size, 3))
+    w = rng.uniform(-19, 19, size=(t.size, 3))
+    f[:3], w[:3] = [0, 0, 9.80665], 0.0
+    prof = Profile(t=t, f_ref=f, omega_ref=w)
+    cfg = fast_config(10)
+    return run_metrics(simulate(cfg, prof, make_controller("lqr", cfg, prof)), cfg)
+
+
+def test_contact_scaling_keeps_the_gantry_brake(monkeypatch):
+    """Issue 26's first finding, reproduced: with the contact scaling toward zero (the
+    old rule) the hostile reference drives the gantry out of its stroke; scaled toward
+    the brake instead, every axis stays recoverable: 0 gantry violations."""
+    from atlas_mpc.controllers.safety import SafetyCheck
+
+    assert _hostile_gantry_run(200, seed=0).gantry_violations == 0
+    monkeypatch.setattr(
+        SafetyCheck, "_contact_limited_towards", lambda self, a, brake: self._contact_limited(a)[0]
+    )
+    assert _hostile_gantry_run(200, seed=0).gantry_violations > 0
+
+
+def test_budget_is_the_wall_clock_and_a_misshapen_solution_is_a_fallback(monkeypatch):
+    """A solver that takes 30 ms but reports 0.1 ms is over a 10 ms budget (the wall
+    clock decides, not the solver's report); a solution vector of the wrong length is a
+    counted fallback, not an IndexError. Both commands pass the safety layer."""
+    import time
+
+    from helpers import inject_solver_fault, roll_step_profile
+
+    from atlas_mpc.controllers.mpc import MpcController
+
+    cfg = fast_config(8).replace("solver.time_budget_ms", 10.0)
+    prof = roll_step_profile(duration=1.5, rate=0.5)
+    ctrl = MpcController(cfg, prof)
+
+    def slow_but_reports_fast(r):
+        time.sleep(0.03)
+        return dataclasses.replace(r, solve_time_s=1e-4)
+
+    inject_solver_fault(monkeypatch, ctrl, slow_but_reports_fast, calls={3, 4})
+    result = simulate(cfg, prof, ctrl)
+    assert result.fallback[2] and result.fallback[3] and not result.fallback[4]
+    assert run_metrics(result, cfg).violations == 0
+
+    ctrl = MpcController(cfg, prof)
+    inject_solver_fault(
+        monkeypatch, ctrl, lambda r: dataclasses.replace(r, w=r.w[:-5]), calls={2, 3, 5}
+    )
+    result = simulate(cfg, prof, ctrl)
+    assert int(np.sum(result.fallback)) == 3
+    assert run_metrics(result, cfg).violations == 0

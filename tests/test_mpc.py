@@ -178,6 +178,7 @@ def _braking(horizon_steps: int, preview: str) -> float:
     return run_metrics(simulate(cfg, prof, MpcController(cfg, prof)), cfg).score.E
 
 
+@pytest.mark.slow
 def test_oracle_preview_beats_hold_on_braking():
     """Seeing the braking coming (oracle) lets the sphere pre-tilt: lower E than hold."""
     e_oracle, e_hold = _braking(20, "oracle"), _braking(20, "hold")

@@ -75,6 +75,7 @@ def test_test_profile_excites_one_channel_and_measures_whole_periods():
 
 
 @pytest.mark.parametrize("row", ["roll", "pitch", "yaw"])
+@pytest.mark.slow
 def test_washout_on_the_ideal_platform_reproduces_its_transfer_function(row):
     """The classical washout on the ideal platform is linear in the rotational rows: the
     OMCT's gain and phase equal those of its high-pass filter (discretised with zero-order

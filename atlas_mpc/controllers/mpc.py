@@ -237,13 +237,17 @@ class MpcController:
             w0[pr.x_index[0]] = p[: L.nx]  # the packed (scaled) initial state
         res = self._solve(p, w0)
         self.last_solution = res
+        # the budget is the wall clock of the step so far, not the solver's own report;
         # the first step is the start-up solve (not under the real-time budget)
-        over_budget = not start_up and 1e3 * res.solve_time_s > self.config.solver.time_budget_ms
+        elapsed_ms = 1e3 * (time.perf_counter() - t0)
+        over_budget = not start_up and elapsed_ms > self.config.solver.time_budget_ms
         finite = _finite(res)
         usable = res.success and not over_budget and finite
         if usable:
-            taus, accels = pr.torques(res.w), pr.accelerations(res.w)
-            usable = bool(np.all(np.isfinite(taus)) and np.all(np.isfinite(accels)))
+            plan = self._plan_of(res)
+            usable = plan is not None
+            if usable:
+                taus, accels = plan
         status = res.status
         if usable:
             self._plan, self._plan_age = (taus, accels), 0
@@ -272,6 +276,23 @@ class MpcController:
             limited=safe.limited,
             over_budget=over_budget,
         )
+
+    def _plan_of(self, res: SolveResult) -> tuple[np.ndarray, np.ndarray] | None:
+        """The planned torques and gantry accelerations of a solution, or None where they
+        cannot be read (a solution of the wrong shape) or are not finite: any exception
+        between the solver and the command becomes a counted fallback."""
+        if np.size(res.w) != self.problem.w.numel():
+            return None
+        try:
+            taus, accels = self.problem.torques(res.w), self.problem.accelerations(res.w)
+            N = self.problem.horizon_steps
+            if np.shape(taus) != (N, 3) or np.shape(accels) != (N, 3):
+                return None
+        except (IndexError, ValueError, TypeError):
+            return None
+        if not (np.all(np.isfinite(taus)) and np.all(np.isfinite(accels))):
+            return None
+        return taus, accels
 
     def _solve(self, p: np.ndarray, w0: np.ndarray) -> SolveResult:
         """The solver's result; any exception it raises becomes a failed result."""

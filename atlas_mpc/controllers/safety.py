@@ -173,6 +173,7 @@ class SafetyCheck:
         dt = self.dt
         a = np.minimum(np.maximum(a, (-self.velocity_max - v) / dt), (self.velocity_max - v) / dt)
         unrecoverable = self._unrecoverable(z, v, a)
+        brake = None
         if np.any(unrecoverable):
             # on such an axis, the acceleration nearest the request that leaves the next
             # state recoverable: the request is limited, not replaced (where the
@@ -182,9 +183,17 @@ class SafetyCheck:
             for i in np.flatnonzero(unrecoverable).tolist():
                 a[i] = self._nearest_recoverable(z, v, a, brake, i)
             reason = "gantry recoverability"
-        a, scaled = self._contact_limited(a)
+        scaled_a, scaled = self._contact_limited(a)
         if scaled:
             reason = reason or "gantry contact"
+            if np.any(self._unrecoverable(z, v, scaled_a)):
+                # scaling toward zero took the brake out of a braking axis: scale toward
+                # the brake instead (recoverable axis by axis, an interval that holds
+                # both ends, and within the velocity limit, which both ends meet)
+                brake = brake_command(z, v, dt, self.a_brake) if brake is None else brake
+                scaled_a = self._contact_limited_towards(a, brake)
+                reason = "gantry recoverability and contact"
+        a = scaled_a
         # np.allclose's test, without its overhead
         if not reason and np.any(np.abs(a - a_req) > 1e-12 + LIMIT_CHECK_TOL * np.abs(a_req)):
             reason = "gantry limits"
@@ -233,6 +242,16 @@ class SafetyCheck:
         ``N ≥ N_min`` (with zero torque), and whether it had to be."""
         s = min(1.0, contact_scale(self._N0, self._G_acc @ a, self.params.normal_force_min))
         return (max(0.0, s) * a, True) if s < 1.0 else (a, False)
+
+    def _contact_limited_towards(self, a: np.ndarray, brake: np.ndarray) -> np.ndarray:
+        """The point of the segment from the (contact-limited) brake to ``a`` nearest
+        ``a`` that leaves every wheel at ``N ≥ N_min`` (the normal forces are affine in
+        the centre acceleration, so the admissible part of the segment is one interval
+        containing the brake's end)."""
+        b, _ = self._contact_limited(brake)
+        base = self._N0 + self._G_acc @ b
+        lam = min(1.0, contact_scale(base, self._G_acc @ (a - b), self.params.normal_force_min))
+        return b + max(0.0, lam) * (a - b)
 
     def _gantry_brake(self, state: PlatformState) -> np.ndarray:
         """The gantry's brake command (zeros without the gantry), contact-limited."""
