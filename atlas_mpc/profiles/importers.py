@@ -35,7 +35,7 @@ import numpy as np
 from atlas_mpc.errors import ProfileError, ProfileWarning
 from atlas_mpc.profiles.axes import AxisMap, parse_axes
 from atlas_mpc.profiles.core import OPTIONAL, REQUIRED, Profile, Table, read_table
-from atlas_mpc.profiles.units import COLUMN_KINDS, _items, si_factor
+from atlas_mpc.profiles.units import COLUMN_KINDS, VECTOR_COLUMNS, _items, si_factor
 
 FT = 0.3048  # [m/ft], exact
 INCH = 0.0254  # [m/in], exact
@@ -69,13 +69,7 @@ _AXIS_LETTERS = {
     "angle": ("phi", "theta", "psi"),
     "v": ("u", "v", "w"),
 }
-_PROFILE_COLUMNS = {
-    "f": ("fx", "fy", "fz"),
-    "w": ("wx", "wy", "wz"),
-    "dw": ("dwx", "dwy", "dwz"),
-    "angle": ("phi", "theta", "psi"),
-    "v": ("vx", "vy", "vz"),
-}
+_PROFILE_COLUMNS = VECTOR_COLUMNS
 
 
 @dataclass(frozen=True, eq=False)

@@ -37,6 +37,14 @@ COLUMN_KINDS = {
     **{c: "angle" for c in ("phi", "theta", "psi")},
     **{f"v{a}": "velocity" for a in "xyz"},
 }
+#: The profile's three-column quantities, by short name.
+VECTOR_COLUMNS = {
+    "f": ("fx", "fy", "fz"),
+    "w": ("wx", "wy", "wz"),
+    "dw": ("dwx", "dwy", "dwz"),
+    "angle": ("phi", "theta", "psi"),
+    "v": ("vx", "vy", "vz"),
+}
 _ANGLE_KINDS = ("angular_velocity", "angular_acceleration", "angle")
 
 
@@ -100,13 +108,7 @@ def parse_units(text: str | None) -> dict[str, str]:
     ProfileError
         A malformed item or an unknown column.
     """
-    groups = {
-        "f": ("fx", "fy", "fz"),
-        "w": ("wx", "wy", "wz"),
-        "dw": ("dwx", "dwy", "dwz"),
-        "v": ("vx", "vy", "vz"),
-        "angles": ("phi", "theta", "psi"),
-    }
+    groups = {"angles" if k == "angle" else k: v for k, v in VECTOR_COLUMNS.items()}
     out: dict[str, str] = {}
     for item in _items(text, "--units"):
         col, unit = item
