@@ -393,11 +393,7 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="replace an earlier comparison found in --out (only that)",
     )
-    p.add_argument(
-        "--skip-sanity",
-        action="store_true",
-        help="run profiles that look like wrong units or frames as they are",
-    )
+    _sanity_options(p, vehicle=False)
     p.set_defaults(func=_cmd_compare)
 
     p = sub.add_parser(
@@ -466,17 +462,22 @@ def _frame_option(p: argparse.ArgumentParser) -> None:
     )
 
 
-def _sanity_options(p: argparse.ArgumentParser) -> None:
+#: Vehicle classes of the plausibility limits (atlas_mpc.profiles.sanity.VEHICLE_LIMITS).
+VEHICLES = ("car", "aircraft", "any")
+
+
+def _sanity_options(p: argparse.ArgumentParser, *, vehicle: bool = True) -> None:
     p.add_argument(
         "--skip-sanity",
         action="store_true",
-        help="run a profile that looks like wrong units or frames as it is",
+        help="run profiles that look like wrong units or frames as they are",
     )
-    p.add_argument(
-        "--vehicle",
-        choices=["car", "aircraft", "any"],
-        help="vehicle class for the plausibility limits (default: from the profile)",
-    )
+    if vehicle:
+        p.add_argument(
+            "--vehicle",
+            choices=VEHICLES,
+            help="vehicle class for the plausibility limits (default: from the profile)",
+        )
 
 
 def _import_parser(sub) -> None:
@@ -518,7 +519,7 @@ def _import_parser(sub) -> None:
     p.add_argument("--delimiter", help="csv field separator (default: , or ; or tab)")
     p.add_argument(
         "--vehicle",
-        choices=["car", "aircraft", "any"],
+        choices=VEHICLES,
         help="record the vehicle class ('# vehicle:'), for the plausibility limits",
     )
     p.set_defaults(func=_cmd_import)

@@ -28,6 +28,14 @@ def roll_step_profile(duration: float = 3.0, rate: float = 2.5, dt: float = 0.05
     return Profile(t=t, f_ref=f, omega_ref=w, path="roll_step.csv")
 
 
+def roll_step_file(path):
+    """:func:`roll_step_profile` (1.2 s, 0.5 rad/s) written as a profile CSV at ``path``."""
+    from atlas_mpc.profilegen.writer import write_profile_csv
+
+    prof = roll_step_profile(duration=1.2, rate=0.5)
+    return write_profile_csv(path, prof.t, prof.f_ref, prof.omega_ref, {"source": "synthetic"})
+
+
 def inject_solver_fault(monkeypatch, controller, fault, calls) -> None:
     """Make ``controller``'s solver apply ``fault`` (result → result, or raise) on the
     solve calls numbered in ``calls`` (1-based); the other calls are untouched."""

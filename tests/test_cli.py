@@ -60,14 +60,9 @@ def test_inspect_text_and_bad_config(tmp_path):
 def test_cue_writes_run_and_bad_profile_writes_nothing(tmp_path, capsys):
     """`cue` writes commands.csv, trajectory.csv and run.json on one time grid and prints
     E; a bad profile exits non-zero, names the line, and leaves no output directory."""
-    from helpers import roll_step_profile
+    from helpers import roll_step_file
 
-    from atlas_mpc.profilegen.writer import write_profile_csv
-
-    prof = roll_step_profile(duration=1.2, rate=0.5)
-    path = write_profile_csv(
-        tmp_path / "p.csv", prof.t, prof.f_ref, prof.omega_ref, {"source": "synthetic"}
-    )
+    path = roll_step_file(tmp_path / "p.csv")
     cfg = tmp_path / "c.toml"
     cfg.write_text("[mpc]\nhorizon_steps = 8\n")
     out = tmp_path / "run"

@@ -464,14 +464,9 @@ def test_run_shows_what_it_cued(tmp_path):
     reference at rest is perceived as the otoliths' DC gain 0.4 × g (docs/design.md §5)
     and no rotation, and E recomputed from the columns by the design formula equals the
     run's E; `cue --report` writes the one-run report."""
-    from helpers import roll_step_profile
+    from helpers import roll_step_file
 
-    from atlas_mpc.profilegen.writer import write_profile_csv
-
-    prof = roll_step_profile(duration=1.2, rate=0.5)
-    path = write_profile_csv(
-        tmp_path / "p.csv", prof.t, prof.f_ref, prof.omega_ref, {"source": "synthetic"}
-    )
+    path = roll_step_file(tmp_path / "p.csv")
     cfg = tmp_path / "c.toml"
     cfg.write_text("[mpc]\nhorizon_steps = 8\n")
     out = tmp_path / "run"

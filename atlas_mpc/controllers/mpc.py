@@ -285,9 +285,6 @@ class MpcController:
             return None
         try:
             taus, accels = self.problem.torques(res.w), self.problem.accelerations(res.w)
-            N = self.problem.horizon_steps
-            if np.shape(taus) != (N, 3) or np.shape(accels) != (N, 3):
-                return None
         except (IndexError, ValueError, TypeError):
             return None
         if not (np.all(np.isfinite(taus)) and np.all(np.isfinite(accels))):

@@ -12,6 +12,7 @@ import numpy as np
 from atlas_mpc.consistency import check_consistency
 from atlas_mpc.errors import ProfileError
 from atlas_mpc.profiles import load_profile
+from atlas_mpc.profiles.core import UNITS_LINE
 
 #: FRD (aerospace, SAE) → FLU: y and z negated; the same for NED → north-west-up.
 FRD_TO_FLU = np.array([1.0, -1.0, -1.0])
@@ -83,7 +84,7 @@ def write_profile_csv(
     cols.update(extra or {})
     meta = {
         "frame": "flu",
-        "units": "t [s], f [m/s^2], w [rad/s], dw [rad/s^2], angles [rad], v [m/s]",
+        "units": UNITS_LINE,
         **metadata,
     }
     lines = [f"# {k}: {v}" for k, v in meta.items()]

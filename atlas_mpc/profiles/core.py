@@ -46,6 +46,8 @@ REMOVED_CONTENT_WARNING = {
     **{f"f{a}": 0.17 for a in "xyz"},
     **{f"w{a}": 0.0524 for a in "xyz"},
 }
+#: The ``# units:`` line of every profile the project writes (SI, docs/design.md §7).
+UNITS_LINE = "t [s], f [m/s^2], w [rad/s], dw [rad/s^2], angles [rad], v [m/s]"
 #: Optional columns that are angles (unwrapped before filtering, wrapped after).
 ANGLE_COLUMNS = ("phi", "theta", "psi")
 
@@ -558,7 +560,8 @@ def check_profile(
     Raises
     ------
     ProfileError
-        Time not strictly increasing or too long or short, implausible magnitudes.
+        Time too long or short, implausible magnitudes (a :class:`Profile` has strictly
+        increasing time by construction).
     """
     p = profile.path
     n = profile.t.size
@@ -569,15 +572,6 @@ def check_profile(
     cols.update({f"w{a}": profile.omega_ref[:, i] for i, a in enumerate("xyz")})
     wanted = [c for c in (*REQUIRED, *OPTIONAL) if c in cols]
     t = cols["t"]
-    bad = np.nonzero(np.diff(t) <= 0)[0]
-    if bad.size:
-        i = bad[0] + 1
-        raise ProfileError(
-            f"time must be strictly increasing ({t[i]} after {t[i - 1]})",
-            file=str(p),
-            line=where(i),
-            column="t",
-        )
     duration = float(t[-1] - t[0])
     if not duration <= MAX_DURATION:
         raise ProfileError(

@@ -34,7 +34,7 @@ import numpy as np
 
 from atlas_mpc.errors import ProfileError, ProfileWarning
 from atlas_mpc.profiles.axes import AxisMap, parse_axes
-from atlas_mpc.profiles.core import OPTIONAL, REQUIRED, Profile, Table, read_table
+from atlas_mpc.profiles.core import OPTIONAL, REQUIRED, UNITS_LINE, Profile, Table, read_table
 from atlas_mpc.profiles.units import COLUMN_KINDS, VECTOR_COLUMNS, _items, si_factor
 
 FT = 0.3048  # [m/ft], exact
@@ -101,7 +101,6 @@ class ImportSpec:
     eyepoint_unit: str = "m"
     eyepoint_moves_force: bool = True
     source: str = "csv"
-    drop_pre_trim: bool = True
 
 
 def is_jsbsim_log(header: list[str]) -> bool:
@@ -331,7 +330,7 @@ def convert(
     meta = {
         **table.metadata,
         "frame": "flu",
-        "units": "t [s], f [m/s^2], w [rad/s], dw [rad/s^2], angles [rad], v [m/s]",
+        "units": UNITS_LINE,
         "source": table.metadata.get("source", spec.source),
         "imported_from": f"{Path(table.path).name} ({spec.source}, sha256 {table.sha256[:12]})",
         "import": describe(spec),

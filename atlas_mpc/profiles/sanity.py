@@ -21,12 +21,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from atlas_mpc.config import GRAVITY
+from atlas_mpc.consistency import START_WINDOW_S
 from atlas_mpc.errors import ProfileError
 from atlas_mpc.profiles.core import Profile
+from atlas_mpc.profiles.importers import FT
 
-GRAVITY = 9.80665
-FT = 0.3048
-START_WINDOW_S = 0.5
 #: Tolerance on the start's mean |f| against g, and on its match to a wrong unit.
 START_TOL = 0.15
 UNIT_MATCH_TOL = 0.05
