@@ -15,7 +15,10 @@ opt-in :func:`atlas_mpc.process.realtime_process_settings`):
   profile CSV or JSBSim's CSV output), :func:`import_log` (a simulator's log with a
   column map, units and axes), :func:`sanity_check`, :func:`bundled_profiles`;
 - jobs: :func:`cue` (one closed-loop run; takes a Profile, a file or a bundled
-  name), :func:`compare`, :func:`omct`, :func:`make_controller`, :func:`simulate`;
+  name), :func:`compare`, :func:`omct`, :func:`make_controller`, :func:`simulate`
+  (a controller, a reference source and a :class:`Plant`), :func:`replay_commands`;
+- reference streams: :func:`make_source` (``oracle``, ``hold``, ``decay``),
+  :func:`source_for`, :class:`ReferenceSource`, :class:`ReferenceWindow`;
 - results: :class:`CueRun`, :class:`RunMetrics`, :class:`SimulationResult`.
 """
 
@@ -42,6 +45,12 @@ _API = {
     "make_controller": "atlas_mpc.jobs",
     "CueRun": "atlas_mpc.jobs",
     "simulate": "atlas_mpc.simulation",
+    "replay_commands": "atlas_mpc.simulation",
+    "Plant": "atlas_mpc.simulation",
+    "make_source": "atlas_mpc.reference",
+    "source_for": "atlas_mpc.reference",
+    "ReferenceSource": "atlas_mpc.reference",
+    "ReferenceWindow": "atlas_mpc.reference",
     "SimulationResult": "atlas_mpc.simulation",
     "RunMetrics": "atlas_mpc.metrics",
 }

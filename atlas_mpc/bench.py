@@ -76,9 +76,9 @@ def run_preset(config: Config, preset: str, profile_path=BENCH_PROFILE, progress
 
         problem = build_problem(cfg)
         solver = DoMpcSolver(problem, cfg.solver, cfg.mpc.control_period)
-        controller = MpcController(cfg, profile, problem=problem, solver=solver)
+        controller = MpcController(cfg, problem=problem, solver=solver)
     else:
-        controller = MpcController(cfg, profile)
+        controller = MpcController(cfg)
     setup = time.perf_counter() - t0
     result = simulate(cfg, profile, controller, progress=progress)
     return (

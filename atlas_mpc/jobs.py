@@ -16,7 +16,7 @@ from atlas_mpc.errors import AtlasMpcError, ResamplingWarning
 from atlas_mpc.metrics import RunMetrics, run_metrics
 from atlas_mpc.profiles import Frame, Profile, default_profile_path, load_profile
 from atlas_mpc.runs import check_run_dir, read_run, write_run
-from atlas_mpc.simulation import SimulationResult, ideal_run, simulate
+from atlas_mpc.simulation import SimulationResult, ideal_run, replay_commands, simulate
 
 
 @dataclass(frozen=True)
@@ -30,16 +30,17 @@ class CueRun:
     out_dir: Path | None
 
 
-def make_controller(name: str, config: Config, profile: Profile):
-    """Controller ``name`` for a profile on the control grid."""
+def make_controller(name: str, config: Config):
+    """Controller ``name`` (``mpc`` or ``lqr``) for ``config``; it is fed by a reference
+    source (:func:`atlas_mpc.reference.source_for`), see :func:`simulate`."""
     if name == "mpc":
         from atlas_mpc.controllers.mpc import MpcController
 
-        return MpcController(config, profile)
+        return MpcController(config)
     if name == "lqr":
         from atlas_mpc.controllers.lqr import LqrController
 
-        return LqrController(config, profile)
+        return LqrController(config)
     raise ValueError(f"unknown controller {name!r}; available: {', '.join(CONTROLLERS)}")
 
 
@@ -156,7 +157,7 @@ def closed_loop(
     washout runs on the ideal platform."""
     if controller == "washout":
         return washout_run(config, profile)
-    ctrl = make_controller(controller, config, profile)
+    ctrl = make_controller(controller, config)
     return simulate(config, profile, ctrl, progress=progress)
 
 
@@ -200,7 +201,7 @@ def replay(run_dir: str | Path) -> tuple[SimulationResult, dict]:
     dt = float(files.run["dt"])
     mpc = dataclasses.replace(config.mpc, control_period=dt, dt=max(dt, config.mpc.dt))
     cfg = dataclasses.replace(config, mpc=mpc)
-    return simulate(cfg, profile, None, commands=files.commands[:, 1:]), files.trajectory
+    return replay_commands(cfg, profile, files.commands[:, 1:]), files.trajectory
 
 
 def _compare_one(args: tuple) -> tuple[str, dict]:

@@ -27,12 +27,13 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from atlas_mpc.config import Config, PlatformParams
-from atlas_mpc.controllers.base import Controller, PlatformState
+from atlas_mpc.controllers.base import Controller, ControlStep, PlatformState
 from atlas_mpc.layout import PLANT_STATE
 from atlas_mpc.platform import AtlasPlatform
 from atlas_mpc.platform.contact import normal_force_map
 from atlas_mpc.platform.gantry import lag_derivative
 from atlas_mpc.profiles import Profile
+from atlas_mpc.reference import ReferenceSource, source_for
 from atlas_mpc.rotations import quat_to_rotation
 
 #: Relative slack before a plant-side limit counts as violated.
@@ -217,25 +218,104 @@ def _collection_between_steps(every: int = 50) -> Iterator[Callable[[int], None]
             gc.enable()
 
 
-def simulate(
-    config: Config,
-    profile: Profile,
-    controller: Controller | None,
-    *,
-    progress: Callable[[int, int], None] | None = None,
-    commands: np.ndarray | None = None,
-    initial_state: PlatformState | np.ndarray | None = None,
-) -> SimulationResult:
-    """Run ``controller`` in closed loop with the plant over ``profile``.
+_ROW3 = (
+    "omega_B",
+    "tau_cmd",
+    "tau_applied",
+    "normal",
+    "wheel_speeds",
+    "f_B",
+    "gantry_p",
+    "gantry_v",
+    "gantry_a",
+    "gantry_a_cmd",
+    "skidding",
+    "saturated",
+)
+_FLAGS = ("success", "fallback", "limited", "over_budget")
 
-    ``profile`` must be on the control grid (``profile.resample(config.mpc.control_period)``).
-    With ``commands`` (n, 3) torques or (n, 6) torques and gantry accelerations given,
-    the controller is bypassed and the commands are replayed open loop (used to check
-    a run's ``commands.csv``). ``initial_state`` (a :class:`PlatformState`, or
-    ``[q, Ω_B]``) defaults to upright rest with the gantry centred.
-    """
-    dt = config.mpc.control_period
-    plant = Plant(config)
+
+class RunRecorder:
+    """The rows of a run as they happen, one per control period; :meth:`result` makes
+    the :class:`SimulationResult`. The closed loop and the live loop record alike."""
+
+    def __init__(self) -> None:
+        self.rows: dict[str, list] = {k: [] for k in (*_ROW3, *_FLAGS, "q", "step_ms", "iters")}
+        self.status: list[str] = []
+
+    def record(
+        self,
+        plant: Plant,
+        st: PlatformState,
+        tau_cmd: np.ndarray,
+        a_cmd: np.ndarray,
+        cs: ControlStep | None = None,
+    ) -> Traction:
+        """One period: the state at its start, the commands held over it and what the
+        wheels transmit (returned, for the plant's step); ``cs`` the controller's step
+        (None: a replayed command)."""
+        r = self.rows
+        if plant.gantry is None:
+            a_cmd = np.zeros(3)
+        tr = plant.traction(tau_cmd, st.a_G)
+        alpha_B = plant.model.forward_dynamics(st.q, st.omega_B, tr.tau)
+        r["q"].append(st.q)
+        r["omega_B"].append(st.omega_B)
+        r["gantry_p"].append(st.p_G)
+        r["gantry_v"].append(st.v_G)
+        r["gantry_a"].append(st.a_G)
+        r["tau_cmd"].append(np.asarray(tau_cmd, float))
+        r["tau_applied"].append(tr.tau)
+        r["normal"].append(tr.normal)
+        r["gantry_a_cmd"].append(np.asarray(a_cmd, float))
+        r["wheel_speeds"].append(plant.model.wheel_speeds_from_body_rate(st.q, st.omega_B))
+        r["f_B"].append(plant.model.specific_force_head(st.q, st.omega_B, alpha_B, st.a_G))
+        r["skidding"].append(tr.skidding)
+        r["saturated"].append(tr.saturated)
+        if cs is None:
+            flags, ms, it, status = (True, False, False, False), 0.0, 0, "replay"
+        else:
+            flags = (cs.success, cs.fallback, cs.limited, cs.over_budget)
+            ms, it, status = cs.step_time_ms, cs.iterations, cs.status
+        for name, v in zip(_FLAGS, flags, strict=True):
+            r[name].append(v)
+        r["step_ms"].append(ms)
+        r["iters"].append(it)
+        self.status.append(status)
+        return tr
+
+    def result(
+        self,
+        t: np.ndarray,
+        f_ref: np.ndarray,
+        omega_ref: np.ndarray,
+        controller: str,
+        dt: float,
+        settings: dict,
+    ) -> SimulationResult:
+        r = self.rows
+        n = len(self.status)
+        arr = {k: np.array(r[k], dtype=float).reshape(n, 3) for k in _ROW3[:-2]}
+        return SimulationResult(
+            t=np.asarray(t, float).copy(),
+            q=np.array(r["q"], dtype=float).reshape(n, 4),
+            f_ref=np.asarray(f_ref, float).copy(),
+            omega_ref=np.asarray(omega_ref, float).copy(),
+            step_time_ms=np.array(r["step_ms"], dtype=float),
+            iterations=np.array(r["iters"], dtype=int),
+            skidding=np.array(r["skidding"], dtype=bool).reshape(n, 3),
+            saturated=np.array(r["saturated"], dtype=bool).reshape(n, 3),
+            status=list(self.status),
+            controller=controller,
+            dt=dt,
+            settings=settings,
+            **arr,
+            **{k: np.array(r[k], dtype=bool) for k in _FLAGS},
+        )
+
+
+def _start(profile: Profile, dt: float, initial_state) -> PlatformState:
+    """Refuse a profile off the control grid; the initial state as a PlatformState."""
     n = profile.t.size
     if n > 1 and not np.allclose(np.diff(profile.t), dt, rtol=1e-6, atol=1e-9):
         raise ValueError(
@@ -243,92 +323,99 @@ def simulate(
             "(resample it with profile.resample(config.mpc.control_period))"
         )
     if initial_state is None:
-        state = PlatformState()
-    elif isinstance(initial_state, PlatformState):
-        state = initial_state
-    else:
-        v = np.asarray(initial_state, dtype=float)
-        state = PlatformState(q=v[0:4], omega_B=v[4:7])
+        return PlatformState()
+    if isinstance(initial_state, PlatformState):
+        return initial_state
+    v = np.asarray(initial_state, dtype=float)
+    return PlatformState(q=v[0:4], omega_B=v[4:7])
+
+
+def simulate(
+    config: Config,
+    profile: Profile,
+    controller: Controller,
+    *,
+    source: ReferenceSource | None = None,
+    plant: Plant | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    initial_state: PlatformState | np.ndarray | None = None,
+) -> SimulationResult:
+    """Run ``controller`` in closed loop with ``plant`` over ``profile``.
+
+    Parameters
+    ----------
+    config
+        The configuration (its control period; the default plant and source).
+    profile
+        The vehicle's reference on the control grid
+        (``profile.resample(config.mpc.control_period)``), fed to ``source`` one sample
+        per control period, as a live loop receives it.
+    controller
+        A :class:`~atlas_mpc.controllers.Controller`; each step it gets the measured
+        state and the window ``source`` answers at its ``window_offsets``.
+    source
+        The reference source (default: the kind ``config.mpc.preview`` names,
+        :func:`atlas_mpc.reference.source_for`).
+    plant
+        The simulated platform (default: :class:`Plant` of ``config``, with its
+        mismatch).
+    initial_state
+        A :class:`PlatformState`, or ``[q, Ω_B]``; default upright rest, gantry centred.
+    """
+    dt = config.mpc.control_period
+    state = _start(profile, dt, initial_state)
+    plant = plant or Plant(config)
+    source = source or source_for(config, profile)
+    source.reset()
+    controller.reset(state)
+    offsets = np.asarray(controller.window_offsets, float)
+    rec = RunRecorder()
     x = state.to_vector()
-    if commands is None:
-        if controller is None:
-            raise ValueError("simulate needs a controller or commands to replay")
-        controller.reset(state)
-    else:
-        commands = np.asarray(commands, dtype=float)
-        if commands.shape[1] == 3:
-            commands = np.hstack([commands, np.zeros((commands.shape[0], 3))])
-    out = {
-        k: np.zeros((n, 3))
-        for k in (
-            "omega_B",
-            "tau_cmd",
-            "tau_applied",
-            "normal",
-            "wheel_speeds",
-            "f_B",
-            "gantry_p",
-            "gantry_v",
-            "gantry_a",
-            "gantry_a_cmd",
-        )
-    }
-    q = np.zeros((n, 4))
-    step_ms, iters = np.zeros(n), np.zeros(n, dtype=int)
-    flags = {k: np.zeros(n, dtype=bool) for k in ("success", "fallback", "limited", "over_budget")}
-    skid, sat = np.zeros((n, 3), dtype=bool), np.zeros((n, 3), dtype=bool)
-    status: list[str] = []
+    n = profile.t.size
     # the collector runs between steps, in the plant's part of the loop, never inside a
     # controller step (a collection there is a few ms of jitter in a 10 ms loop)
     with _collection_between_steps() as collect:
         for k in range(n):
             st = PlatformState.from_vector(x)
-            q[k], out["omega_B"][k] = st.q, st.omega_B
-            out["gantry_p"][k], out["gantry_v"][k], out["gantry_a"][k] = st.p_G, st.v_G, st.a_G
-            if commands is None:
-                cs = controller.step(k, st)
-                tau_cmd, a_cmd = cs.tau, cs.accel_G
-                step_ms[k], iters[k] = cs.step_time_ms, cs.iterations
-                flags["success"][k], flags["fallback"][k], flags["limited"][k] = (
-                    cs.success,
-                    cs.fallback,
-                    cs.limited,
-                )
-                flags["over_budget"][k] = cs.over_budget
-                status.append(cs.status)
-            else:
-                tau_cmd, a_cmd = commands[k, 0:3], commands[k, 3:6]
-                flags["success"][k] = True
-                status.append("replay")
-            if plant.gantry is None:
-                a_cmd = np.zeros(3)
-            tr = plant.traction(tau_cmd, st.a_G)
-            alpha_B = plant.model.forward_dynamics(st.q, st.omega_B, tr.tau)
-            out["tau_cmd"][k], out["tau_applied"][k], out["normal"][k] = tau_cmd, tr.tau, tr.normal
-            out["gantry_a_cmd"][k] = a_cmd
-            out["wheel_speeds"][k] = plant.model.wheel_speeds_from_body_rate(st.q, st.omega_B)
-            out["f_B"][k] = plant.model.specific_force_head(st.q, st.omega_B, alpha_B, st.a_G)
-            skid[k], sat[k] = tr.skidding, tr.saturated
-            x = plant.step(x, tr.tau, dt, a_cmd)
+            t = float(profile.t[k])
+            source.push(t, profile.f_ref[k], profile.omega_ref[k])
+            cs = controller.step(st, source.window(t, offsets))
+            tr = rec.record(plant, st, cs.tau, cs.accel_G, cs)
+            x = plant.step(x, tr.tau, dt, rec.rows["gantry_a_cmd"][-1])
             if progress is not None:
                 progress(k + 1, n)
             collect(k)
-    return SimulationResult(
-        t=profile.t.copy(),
-        q=q,
-        f_ref=profile.f_ref.copy(),
-        omega_ref=profile.omega_ref.copy(),
-        step_time_ms=step_ms,
-        iterations=iters,
-        skidding=skid,
-        saturated=sat,
-        status=status,
-        controller="replay" if controller is None or commands is not None else controller.name,
-        dt=dt,
-        settings={} if controller is None or commands is not None else controller.settings(),
-        **out,
-        **flags,
+    return rec.result(
+        profile.t, profile.f_ref, profile.omega_ref, controller.name, dt, controller.settings()
     )
+
+
+def replay_commands(
+    config: Config,
+    profile: Profile,
+    commands: np.ndarray,
+    *,
+    plant: Plant | None = None,
+    initial_state: PlatformState | np.ndarray | None = None,
+) -> SimulationResult:
+    """Replay ``commands`` open loop through ``plant`` over ``profile``'s grid (used to
+    check a run's ``commands.csv``): (n, 3) torques [N·m], or (n, 6) torques and gantry
+    accelerations [m/s², G]."""
+    dt = config.mpc.control_period
+    state = _start(profile, dt, initial_state)
+    plant = plant or Plant(config)
+    commands = np.asarray(commands, dtype=float)
+    if commands.ndim != 2 or commands.shape[1] not in (3, 6):
+        raise ValueError(f"commands must be (n, 3) or (n, 6), got {commands.shape}")
+    if commands.shape[1] == 3:
+        commands = np.hstack([commands, np.zeros((commands.shape[0], 3))])
+    rec = RunRecorder()
+    x = state.to_vector()
+    for k in range(profile.t.size):
+        st = PlatformState.from_vector(x)
+        tr = rec.record(plant, st, commands[k, 0:3], commands[k, 3:6])
+        x = plant.step(x, tr.tau, dt, rec.rows["gantry_a_cmd"][-1])
+    return rec.result(profile.t, profile.f_ref, profile.omega_ref, "replay", dt, {})
 
 
 def ideal_run(

@@ -54,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
     from atlas_mpc.jobs import closed_loop, load_reference
     from atlas_mpc.metrics import run_metrics
     from atlas_mpc.profiles import PROFILE_DIR
-    from atlas_mpc.simulation import simulate
+    from atlas_mpc.simulation import replay_commands
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("profiles", nargs="*")
@@ -84,7 +84,7 @@ def main(argv: list[str] | None = None) -> int:
         r_slow = closed_loop(slow, grid_slow, "mpc")
         commands = np.hstack([r_slow.tau_cmd, r_slow.gantry_a_cmd])
         held = np.minimum(np.arange(grid_fast.t.size) // ratio, commands.shape[0] - 1)
-        m_replay = run_metrics(simulate(fast, grid_fast, None, commands=commands[held]), fast)
+        m_replay = run_metrics(replay_commands(fast, grid_fast, commands[held]), fast)
         m_slow = run_metrics(r_slow, slow)
         print(
             f"| {path.stem} | {m_fast.score.E:.2f} | {m_replay.score.E:.2f} "

@@ -44,7 +44,7 @@ mode0 = ca.GlobalOptions.getNumpyMode() if hasattr(ca.GlobalOptions, "getNumpyMo
 from atlas_mpc.process import realtime_process_settings
 cfg = atlas_mpc.Config().replace("mpc.horizon_steps", 6, "mpc.dt", 0.05, "mpc.control_period", 0.05)
 prof = atlas_mpc.load_profile(atlas_mpc.profiles.resolve_profile("synthetic_zero")).resample(0.05)
-ctrl = atlas_mpc.make_controller("mpc", cfg, prof)
+ctrl = atlas_mpc.make_controller("mpc", cfg)
 out.update(
     env_after=dict(os.environ) == env0,
     gc=gc.isenabled(),

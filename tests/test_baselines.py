@@ -87,7 +87,7 @@ def test_lqr_recovers_on_the_nonlinear_plant():
     """On the plant, LQR tracking of a zero reference removes an initial attitude error."""
     cfg = dataclasses.replace(Config(), mpc=MpcParams(horizon_steps=10, control_period=0.05))
     prof = roll_step_profile(duration=6.0, rate=0.0)
-    ctrl = LqrController(cfg, prof)
+    ctrl = LqrController(cfg)
     import atlas_mpc.simulation as sim
 
     x0 = np.array([np.cos(0.1), np.sin(0.1), 0.0, 0.0, 0.0, 0.0, 0.0])  # 0.2 rad roll
@@ -103,5 +103,5 @@ def test_washout_run_reports_violations_instead_of_hiding_them():
     prof = roll_step_profile(rate=2.5)
     m_wash = run_metrics(washout_run(cfg, prof), cfg)
     assert m_wash.violations > 0
-    m_lqr = run_metrics(simulate(cfg, prof, LqrController(cfg, prof)), cfg)
+    m_lqr = run_metrics(simulate(cfg, prof, LqrController(cfg)), cfg)
     assert m_lqr.limited_commands > 0 and m_lqr.violations == 0

@@ -33,6 +33,7 @@ from atlas_mpc.platform.gantry import (
     recoverability,
 )
 from atlas_mpc.profiles import Profile
+from atlas_mpc.reference import OracleSource
 from atlas_mpc.simulation import Plant, simulate
 
 #: Agreement of closed forms with scipy's adaptive integration.
@@ -150,7 +151,7 @@ def test_gantry_disabled_gives_the_sphere_only_controller_unchanged():
     E = {}
     for name in ("ipopt", "rti"):
         cfg = dataclasses.replace(base, solver=SolverParams(name=name))
-        m = run_metrics(simulate(cfg, prof, MpcController(cfg, prof)), cfg)
+        m = run_metrics(simulate(cfg, prof, MpcController(cfg)), cfg)
         assert m.peak_workspace_utilisation == 0.0
         E[name] = m.score.E
     assert E["ipopt"] == pytest.approx(E_BEFORE_GANTRY, abs=IPOPT_E_TOL)
@@ -164,9 +165,9 @@ def test_gantry_lowers_E_on_braking_and_stays_in_its_limits():
     prof = _braking_profile()
     cfg6 = fast_config(30)
     cfg3 = dataclasses.replace(cfg6, gantry=GantryParams(enabled=False))
-    r6 = simulate(cfg6, prof, MpcController(cfg6, prof))
+    r6 = simulate(cfg6, prof, MpcController(cfg6))
     m6 = run_metrics(r6, cfg6)
-    m3 = run_metrics(simulate(cfg3, prof, MpcController(cfg3, prof)), cfg3)
+    m3 = run_metrics(simulate(cfg3, prof, MpcController(cfg3)), cfg3)
     assert m6.score.E < 0.9 * m3.score.E
     assert m6.violations == 0 and m6.peak_workspace_utilisation > 0.1
     assert m6.peak_workspace_utilisation <= 1.0
@@ -181,13 +182,13 @@ def test_state_at_the_stroke_edge_moving_outward_is_brought_to_rest_inside():
     t = 0.05 * np.arange(n)
     prof = Profile(t=t, f_ref=np.tile([0, 0, GRAVITY], (n, 1)), omega_ref=np.zeros((n, 3)))
     start = PlatformState(p_G=np.array([0.7, 0.0, 0.0]), v_G=np.array([1.0, 0.0, 0.0]))
-    ctrl = MpcController(cfg, prof)
+    ctrl = MpcController(cfg)
     ctrl.reset(start)
-    ctrl.step(0, start)
+    ctrl.step(start, OracleSource.from_profile(prof).window(0.0, ctrl.window_offsets))
     xs, _ = ctrl.problem.unpack(ctrl.last_solution.w)
     p_plan = xs[:, ctrl.problem.layouts.x["p"]]
     assert np.all(np.abs(p_plan[:, 0]) <= cfg.gantry.stroke[0])
-    result = simulate(cfg, prof, MpcController(cfg, prof), initial_state=start)
+    result = simulate(cfg, prof, MpcController(cfg), initial_state=start)
     m = run_metrics(result, cfg)
     assert m.stroke_violations == 0 and m.gantry_velocity_violations == 0
     assert np.max(result.gantry_p[:, 0]) < cfg.gantry.stroke[0]
@@ -202,7 +203,7 @@ def test_sustained_acceleration_never_leaves_the_stroke():
     f = np.tile([0.0, 0.0, GRAVITY], (t.size, 1))
     f[t > 0.5, 0] = 4.0
     prof = Profile(t=t, f_ref=f, omega_ref=np.zeros((t.size, 3)))
-    result = simulate(cfg, prof, MpcController(cfg, prof))
+    result = simulate(cfg, prof, MpcController(cfg))
     m = run_metrics(result, cfg)
     assert m.violations == 0
     assert 0.3 < m.peak_workspace_utilisation <= 1.0
@@ -257,7 +258,7 @@ def test_persistent_solver_failure_brings_the_gantry_to_rest_inside(monkeypatch)
     t = 0.05 * np.arange(81)
     prof = Profile(t=t, f_ref=np.tile([0, 0, GRAVITY], (t.size, 1)), omega_ref=np.zeros((81, 3)))
     start = PlatformState(p_G=np.array([0.3, -0.2, 0.1]), v_G=np.array([0.8, -0.6, 0.3]))
-    ctrl = MpcController(cfg, prof)
+    ctrl = MpcController(cfg)
     inject_solver_fault(
         monkeypatch,
         ctrl,

@@ -9,11 +9,12 @@ import pytest
 from helpers import fast_config
 
 from atlas_mpc.config import Config, MpcParams
-from atlas_mpc.controllers.mpc import MpcController, ReferencePreview
+from atlas_mpc.controllers.mpc import MpcController, PerceivedReference
 from atlas_mpc.errors import ConfigError
 from atlas_mpc.ocp import build_problem, build_stage_model, rest_state
 from atlas_mpc.profiles import Profile
-from atlas_mpc.simulation import simulate
+from atlas_mpc.reference import HoldSource, OracleSource
+from atlas_mpc.simulation import replay_commands, simulate
 
 #: Agreement of exact discretisations composed over sub-intervals (round-off only).
 COMPOSE_TOL = 1e-10
@@ -156,8 +157,11 @@ def test_oracle_preview_is_sampled_at_the_node_times():
     u = np.zeros((n, 6))
     u[:, 2] = 9.80665
     u[:, 3] = 0.001 * np.arange(n)  # ω_x ramps with the sample index
-    prev = ReferencePreview(pr, u, cfg.mpc.preview)
-    _, w_ref = prev.window(10)
+    t = 0.01 * np.arange(n)
+    source = OracleSource(t, u)
+    perceived = PerceivedReference(pr)
+    for k in range(11):  # the window of step 10, reached step by step
+        _, w_ref = perceived.window(source.window(t[k], perceived.offsets))
     np.testing.assert_allclose(w_ref[:, 0], 0.001 * (10 + pr.node_periods))
 
 
@@ -169,7 +173,7 @@ def test_closed_loop_at_100_hz_keeps_limits_one_row_per_period():
     f = np.tile([0.0, 0.0, 9.80665], (n, 1))
     f[t > 0.3, 1] = 2.0  # a lateral onset
     prof = Profile(t=t, f_ref=f, omega_ref=np.zeros((n, 3)), path="onset.csv")
-    res = simulate(cfg, prof, MpcController(cfg, prof))
+    res = simulate(cfg, prof, MpcController(cfg))
     assert res.dt == 0.01 and res.t.size == n
     assert not res.fallback.any() and not res.skidding.any() and not res.saturated.any()
     assert np.max(np.abs(res.gantry_a_cmd[:, 1])) > 0.1  # the gantry renders the onset
@@ -181,7 +185,7 @@ def test_a_profile_off_the_control_grid_is_refused():
     t = np.arange(11) * 0.05
     prof = Profile(t=t, f_ref=np.zeros((11, 3)), omega_ref=np.zeros((11, 3)), path="p.csv")
     with pytest.raises(ValueError, match=r"control period 0\.01 s"):
-        simulate(cfg, prof, None, commands=np.zeros((11, 3)))
+        replay_commands(cfg, prof, np.zeros((11, 3)))
 
 
 def test_predicted_window_is_trusted_by_how_long_the_reference_has_held():
@@ -194,13 +198,18 @@ def test_predicted_window_is_trusted_by_how_long_the_reference_has_held():
     f = np.tile([0.0, 0.0, 9.80665], (n, 1))
     f[:, 1] = np.where(t < 1.0, 5.0 * t, 5.0)  # 5 m/s³ ramp for 1 s, then held
     prof = Profile(t=t, f_ref=f, omega_ref=np.zeros((n, 3)))
-    oracle = MpcController(cfg, prof)
-    np.testing.assert_array_equal(oracle._trust(50), 1.0)
+    oracle = MpcController(cfg)
+    np.testing.assert_array_equal(oracle._trust(True, 0.0), 1.0)
     hold_cfg = dataclasses.replace(cfg, mpc=dataclasses.replace(cfg.mpc, preview="hold"))
-    hold = MpcController(hold_cfg, prof)
+    hold = MpcController(hold_cfg)
     t_nodes = 0.01 * hold.problem.node_periods
     tau0 = hold_cfg.mpc.preview_confidence_time
-    trust = [hold._trust(k) for k in range(n)]
+    source, perceived = HoldSource(), hold.reference
+    trust = []
+    for k in range(n):  # the live loop's order: a sample in, the window out
+        source.push(t[k], prof.f_ref[k], prof.omega_ref[k])
+        perceived.window(source.window(t[k], perceived.offsets))
+        trust.append(hold._trust(False, perceived.steady_age))
     np.testing.assert_allclose(trust[80], np.exp(-t_nodes / (2 * tau0)))  # still ramping
     assert trust[-1][-1] > trust[150][-1] > trust[80][-1]  # held: trusted more and more
     assert all(tr[0] == 1.0 for tr in trust)  # the present is known

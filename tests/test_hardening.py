@@ -409,7 +409,7 @@ def _check_finite(d: dict, key: str, v) -> None:
 def _fault_run(monkeypatch, fault, steps, profile=None, cfg=None):
     cfg = cfg or fast_config(10)
     prof = profile or roll_step_profile(duration=2.0)
-    ctrl = MpcController(cfg, prof)
+    ctrl = MpcController(cfg)
     inject_solver_fault(monkeypatch, ctrl, fault, steps)
     result = simulate(cfg, prof, ctrl)
     return result, run_metrics(result, cfg), ctrl
@@ -502,7 +502,7 @@ def test_extreme_references_cause_no_plant_violation(kind, tmp_path):
     for ctrl_name in ("mpc", "lqr"):
         from atlas_mpc.jobs import make_controller
 
-        result = simulate(cfg, prof, make_controller(ctrl_name, cfg, prof))
+        result = simulate(cfg, prof, make_controller(ctrl_name, cfg))
         m = run_metrics(result, cfg)
         assert m.violations == 0, (ctrl_name, m)
 
@@ -515,7 +515,7 @@ def test_mismatch_within_the_uncertainty_ranges_causes_no_skid():
     cfg = dataclasses.replace(
         fast_config(20), simulation=SimulationParams(friction_scale=0.8, mass_scale=0.8)
     )
-    m = run_metrics(simulate(cfg, prof, MpcController(cfg, prof)), cfg)
+    m = run_metrics(simulate(cfg, prof, MpcController(cfg)), cfg)
     assert m.violations == 0 and m.peak_skid_utilisation <= 1.0
 
 
@@ -647,7 +647,7 @@ def _hostile_gantry_run(steps: int, seed: int):
     f[:3], w[:3] = [0, 0, 9.80665], 0.0
     prof = Profile(t=t, f_ref=f, omega_ref=w)
     cfg = fast_config(10)
-    return run_metrics(simulate(cfg, prof, make_controller("lqr", cfg, prof)), cfg)
+    return run_metrics(simulate(cfg, prof, make_controller("lqr", cfg)), cfg)
 
 
 def test_contact_scaling_keeps_the_gantry_brake(monkeypatch):
@@ -675,7 +675,7 @@ def test_budget_is_the_wall_clock_and_a_misshapen_solution_is_a_fallback(monkeyp
 
     cfg = fast_config(8).replace("solver.time_budget_ms", 10.0)
     prof = roll_step_profile(duration=1.5, rate=0.5)
-    ctrl = MpcController(cfg, prof)
+    ctrl = MpcController(cfg)
 
     def slow_but_reports_fast(r):
         time.sleep(0.03)
@@ -686,7 +686,7 @@ def test_budget_is_the_wall_clock_and_a_misshapen_solution_is_a_fallback(monkeyp
     assert result.fallback[2] and result.fallback[3] and not result.fallback[4]
     assert run_metrics(result, cfg).violations == 0
 
-    ctrl = MpcController(cfg, prof)
+    ctrl = MpcController(cfg)
     inject_solver_fault(
         monkeypatch, ctrl, lambda r: dataclasses.replace(r, w=r.w[:-5]), calls={2, 3, 5}
     )

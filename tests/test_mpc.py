@@ -129,7 +129,7 @@ def test_hard_profile_activates_limits_without_plant_violations():
     contact or wheel-speed violation (contact assumed known exactly here)."""
     cfg = fast_config(10, friction_uncertainty=0.0, mass_uncertainty=0.0)
     prof = roll_step_profile()
-    result = simulate(cfg, prof, MpcController(cfg, prof))
+    result = simulate(cfg, prof, MpcController(cfg))
     m = run_metrics(result, cfg)
     assert m.peak_skid_utilisation > 0.97
     assert m.peak_skid_utilisation <= 1.0
@@ -149,8 +149,8 @@ def test_uncertainty_ranges_keep_a_weaker_contact_from_skidding(friction_scale, 
         fast_config(10, friction_uncertainty=0.0, mass_uncertainty=0.0), simulation=sim
     )
     robust = dataclasses.replace(fast_config(10), simulation=sim)
-    m_naive = run_metrics(simulate(naive, prof, MpcController(naive, prof)), naive)
-    m_robust = run_metrics(simulate(robust, prof, MpcController(robust, prof)), robust)
+    m_naive = run_metrics(simulate(naive, prof, MpcController(naive)), naive)
+    m_robust = run_metrics(simulate(robust, prof, MpcController(robust)), robust)
     assert m_naive.skid_events > 0
     assert m_robust.violations == 0
     assert m_robust.peak_skid_utilisation < 1.0
@@ -175,7 +175,7 @@ def _braking(horizon_steps: int, preview: str) -> float:
         t=d["t"][keep], f_ref=d["f"][keep], omega_ref=d["w"][keep], path="braking.csv"
     ).resample(0.05)
     cfg = fast_config(horizon_steps, preview=preview)
-    return run_metrics(simulate(cfg, prof, MpcController(cfg, prof)), cfg).score.E
+    return run_metrics(simulate(cfg, prof, MpcController(cfg)), cfg).score.E
 
 
 @pytest.mark.slow
@@ -190,7 +190,7 @@ def test_solver_failure_falls_back_to_shifted_plan(monkeypatch):
     limits, counts the fallback, and the run completes."""
     cfg = fast_config(10)
     prof = roll_step_profile(duration=1.5)
-    ctrl = MpcController(cfg, prof)
+    ctrl = MpcController(cfg)
     inject_solver_fault(
         monkeypatch,
         ctrl,

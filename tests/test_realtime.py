@@ -15,6 +15,7 @@ from atlas_mpc.controllers.mpc import MpcController
 from atlas_mpc.errors import ConfigError
 from atlas_mpc.metrics import run_metrics
 from atlas_mpc.ocp import build_problem, rest_state
+from atlas_mpc.reference import OracleSource
 from atlas_mpc.simulation import simulate
 from atlas_mpc.solvers import NlpSolver, RtiSolver
 
@@ -87,7 +88,7 @@ def test_rti_closed_loop_keeps_limits_and_tracks():
         res = simulate(
             cfg,
             prof.resample(cfg.mpc.control_period),
-            MpcController(cfg, prof.resample(cfg.mpc.control_period)),
+            MpcController(cfg),
         )
         m = run_metrics(res, cfg)
         assert m.violations == 0 and m.solver_failures == 0
@@ -111,11 +112,12 @@ def test_condensed_qp_step_equals_the_sparse_one_with_active_limits():
 
     cfg = fast_config(10, control_period=0.01, dt=0.08)
     prof = roll_step_profile(duration=0.8, rate=2.5, dt=0.01)
-    ctrl = MpcController(cfg, prof)
+    ctrl = MpcController(cfg)
     res = simulate(cfg, prof, ctrl)
     pr = ctrl.problem
     x0 = ctrl.state_vector(ctrl_state(res))
-    y_ref, w_ref = ctrl.preview.window(res.t.size - 1)
+    window = OracleSource.from_profile(prof).window(res.t[-1], ctrl.window_offsets)
+    y_ref, w_ref = ctrl.reference.window(window)
     p = pr.pack_parameters(x0, y_ref, w_ref)
     w = ctrl._w.copy()
     w[pr.x_index[0]] = p[: pr.layouts.nx]
@@ -180,7 +182,7 @@ def test_time_budget_uses_shifted_plan_and_counts():
         fast_config(8), solver=SolverParams(name="rti", compile=False, time_budget_ms=1e-6)
     )
     prof = roll_step_profile().resample(cfg.mpc.control_period)
-    res = simulate(cfg, prof, MpcController(cfg, prof))
+    res = simulate(cfg, prof, MpcController(cfg))
     m = run_metrics(res, cfg)
     assert m.over_budget == m.n_steps - 1
     assert m.fallbacks == m.n_steps - 1
@@ -266,10 +268,10 @@ def test_dompc_implementation_matches_ipopt(gantry):
     prof = roll_step_profile(duration=1.5)
     pr = build_problem(cfg)
     ctrl = MpcController(
-        cfg, prof, problem=pr, solver=DoMpcSolver(pr, cfg.solver, cfg.mpc.control_period)
+        cfg, problem=pr, solver=DoMpcSolver(pr, cfg.solver, cfg.mpc.control_period)
     )
     res = simulate(cfg, prof, ctrl)
-    ref = simulate(cfg, prof, MpcController(cfg, prof))
+    ref = simulate(cfg, prof, MpcController(cfg))
     m, m_ref = run_metrics(res, cfg), run_metrics(ref, cfg)
     assert m.violations == 0
     assert m.solver_failures <= (1 if gantry else 0)

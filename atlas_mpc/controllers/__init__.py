@@ -2,8 +2,10 @@
 gantry-acceleration commands.
 
 Common interface (:class:`Controller`): ``reset(state)`` before a run, then
-``step(k, state) -> ControlStep`` once per control period, ``state`` a
-:class:`PlatformState`.
+``step(state, window) -> ControlStep`` once per control period, ``state`` a
+:class:`PlatformState` and ``window`` the
+:class:`~atlas_mpc.reference.ReferenceWindow` a reference source answered at the
+controller's ``window_offsets``.
 """
 
 from atlas_mpc.controllers.base import Controller, ControlStep, PlatformState

@@ -9,6 +9,7 @@ from typing import Protocol
 import numpy as np
 
 from atlas_mpc.layout import PLANT_STATE
+from atlas_mpc.reference import ReferenceWindow
 
 
 def _zeros3() -> np.ndarray:
@@ -92,16 +93,20 @@ class ControlStep:
 
 
 class Controller(Protocol):
-    """Anything that turns the measured platform state into wheel torque and gantry
-    commands."""
+    """Anything that turns the measured platform state and a reference window into
+    wheel torque and gantry commands. A controller holds no profile: each step it is
+    given the window a :class:`~atlas_mpc.reference.ReferenceSource` answered at its
+    ``window_offsets``."""
 
     name: str
+    #: times after each step's start at which the controller needs the reference [s]
+    window_offsets: np.ndarray
 
     def reset(self, state: PlatformState) -> None:
         """Prepare a new run from the plant's initial state."""
 
-    def step(self, k: int, state: PlatformState) -> ControlStep:
-        """Command for control step ``k`` (time ``t_k``) from the measured state."""
+    def step(self, state: PlatformState, window: ReferenceWindow) -> ControlStep:
+        """Command for the period starting at ``window.t`` from the measured state."""
         ...
 
     def settings(self) -> dict:

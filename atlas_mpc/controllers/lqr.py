@@ -23,9 +23,9 @@ import numpy as np
 from atlas_mpc.config import Config
 from atlas_mpc.controllers.base import ControlStep, PlatformState
 from atlas_mpc.controllers.safety import SafetyCheck
-from atlas_mpc.controllers.washout import WashoutTrajectory, washout_trajectory
+from atlas_mpc.controllers.washout import WashoutFilter, body_rate
 from atlas_mpc.platform import AtlasPlatform
-from atlas_mpc.profiles import Profile
+from atlas_mpc.reference import ReferenceWindow
 from atlas_mpc.rotations import (
     quat_conjugate,
     quat_multiply,
@@ -73,20 +73,31 @@ def gantry_gain(config: Config) -> np.ndarray:
 
 
 class LqrController:
-    """LQR tracking of the washout trajectory with inverse-dynamics feed-forward."""
+    """LQR tracking of the washout's desired motion with inverse-dynamics feed-forward.
+
+    The washout runs as a causal filter (:class:`WashoutFilter`) on each step's first
+    reference sample; the desired body rate and acceleration at the step difference the
+    desired attitude over the next two control periods, filtered from the window's
+    next two samples (a look-ahead that a prediction answers in a live loop). Where a
+    known reference ends, the last rate repeats (as :func:`washout_trajectory`).
+    """
 
     name = "lqr"
 
-    def __init__(self, config: Config, profile: Profile) -> None:
+    def __init__(self, config: Config) -> None:
         self.config = config
         self.model = AtlasPlatform(config.platform, config.mpc.kinematics)
         self.K, _ = lqr_gain(config)
         self.K_gantry = gantry_gain(config) if config.gantry.enabled else None
         self.safety = SafetyCheck(config)
-        self.reference: WashoutTrajectory = washout_trajectory(config, profile)
+        dt = config.mpc.control_period
+        #: times after each step's start at which the reference is asked [s]
+        self.window_offsets = np.array([0.0, dt, 2.0 * dt])
+        self.reset(PlatformState())
 
     def reset(self, state: PlatformState) -> None:
-        pass
+        self._washout = WashoutFilter(self.config)
+        self._omega_prev: np.ndarray | None = None
 
     def settings(self) -> dict:
         d = self.config.to_dict()
@@ -98,12 +109,30 @@ class LqrController:
             "gantry_gain": None if self.K_gantry is None else self.K_gantry.tolist(),
         }
 
-    def step(self, k: int, state: PlatformState) -> ControlStep:
+    def desired(self, window: ReferenceWindow):
+        """The washout's desired motion now: ``(sample, Ω_d [rad/s], Λ_d [rad/s²])``."""
+        dt = self.config.mpc.control_period
+        now = self._washout.step(window.f[0], window.omega[0])
+        ahead = self._washout.copy()
+        q1 = ahead.step(window.f[1], window.omega[1]).q
+        q2 = ahead.step(window.f[2], window.omega[2]).q
+        left = round((window.end - window.t) / dt) if np.isfinite(window.end) else 2
+        if left <= 0:  # the reference's last sample: its rate repeats the one before
+            w_d = self._omega_prev if self._omega_prev is not None else np.zeros(3)
+            w_next = w_d
+        else:
+            w_d = body_rate(now.q, q1, dt)
+            w_next = body_rate(q1, q2, dt) if left >= 2 else w_d
+        self._omega_prev = w_d
+        return now, w_d, (w_next - w_d) / dt
+
+    def step(self, state: PlatformState, window: ReferenceWindow) -> ControlStep:
+        """The command for the period starting now, from the measured ``state`` and the
+        reference ``window`` (asked at :attr:`window_offsets`)."""
         t0 = time.perf_counter()
         q, omega_B = state.q, state.omega_B
-        ref = self.reference
-        k = min(k, ref.q.shape[0] - 1)
-        q_d, w_d, a_d = ref.q[k], ref.omega_B[k], ref.alpha_B[k]
+        ref, w_d, a_d = self.desired(window)
+        q_d = ref.q
         R, R_d = quat_to_rotation(q), quat_to_rotation(q_d)
         e_att = quat_to_rotation_vector(quat_multiply(quat_conjugate(q_d), q))  # in B
         e_rate = omega_B - R.T @ R_d @ w_d
@@ -115,8 +144,8 @@ class LqrController:
             tau = tau + self.model.inverse_dynamics(q_d, R_d @ w_d, R_d @ a_d)
         accel = np.zeros(3)
         if self.K_gantry is not None:
-            e = np.vstack([state.p_G - ref.p_G[k], state.v_G - ref.v_G[k]])  # (2, 3)
-            accel = ref.a_G[k] - (self.K_gantry @ e).ravel()
+            e = np.vstack([state.p_G - ref.p_G, state.v_G - ref.v_G])  # (2, 3)
+            accel = ref.a_G - (self.K_gantry @ e).ravel()
         safe = self.safety.check(state, tau, accel)
         return ControlStep(
             tau=safe.tau,

@@ -4,9 +4,9 @@ Per step ``k``:
 
 1. Update the controller's vestibular-state estimate with the previous measured
    platform motion (the vestibular model is a model of the occupant, not measured).
-2. Build the reference window: ``oracle`` takes the profile's perceived future;
-   ``hold`` holds the current raw reference over the horizon and propagates the
-   reference's vestibular state (what a real-time system can know).
+2. Perceive the reference window a source answered (:mod:`atlas_mpc.reference`):
+   the oracle's known future sample by sample, a prediction (``hold``, ``decay``)
+   at the nodes (:class:`PerceivedReference`).
 3. Solve from the shifted previous solution (primal and dual warm start).
 4. Use the first torque of the solution only if the solve succeeded, was on time and
    every number it returned is finite; otherwise (an exception, a failure status,
@@ -22,17 +22,16 @@ Per step ``k``:
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 
 import numpy as np
 
 from atlas_mpc.codegen import BufferedFunction
-from atlas_mpc.config import Config, Preview
+from atlas_mpc.config import Config
 from atlas_mpc.controllers.base import ControlStep, PlatformState
 from atlas_mpc.controllers.safety import SafeCommand, SafetyCheck
 from atlas_mpc.ocp import MpcProblem, build_problem, rest_state
 from atlas_mpc.platform.gantry import lag_augmented
-from atlas_mpc.profiles import Profile
+from atlas_mpc.reference import ReferenceWindow
 from atlas_mpc.solvers import NlpSolver, RtiSolver, SolveResult, make_solver
 
 #: Unusable solves in a row after which the warm start is rebuilt from the measured state.
@@ -43,68 +42,108 @@ STEADY_RATE = np.array([3.0, 3.0, 3.0, 0.3, 0.3, 0.3])
 STEADY_WINDOW = 0.3  # [s]
 
 
-@dataclass(frozen=True, eq=False)
-class ReferencePreview:
-    """Perceived reference signals over the horizon: ``oracle`` (the profile's future),
-    ``hold`` (the current raw reference held) or ``decay`` (the current raw reference
-    decaying toward the profile's initial one with time constant ``decay_time``).
+class PerceivedReference:
+    """The reference's perceived signals ``ŷ_ref`` over the horizon, from the reference
+    windows a source answers step by step (eq 28–33 of the vestibular model applied to
+    the reference).
 
-    ``u_ref`` (n, 6) is the raw reference ``[f_ref, ω_ref]`` on the control grid.
+    The reference's vestibular state is this object's own causal estimate: started at
+    the steady state of the first sample and advanced by each step's first sample, as
+    :meth:`~atlas_mpc.perception.VestibularModel.states` does over a whole profile.
+
+    * A known future (the oracle) is perceived sample by sample on the control grid:
+      the states over the window are kept and shifted one period per step, so each
+      step adds one sample (a window whose samples changed is recomputed from the first
+      change). Past the reference's end the perceived reference holds its last value.
+    * A predicted window (``hold``, ``decay``, a predictor) is taken at the nodes and
+      held over each interval, with that interval's exact discretisation.
+
+    It also keeps how long the reference has been steady (no channel moving faster
+    than :data:`STEADY_RATE` over :data:`STEADY_WINDOW`), from the past alone.
     """
 
-    problem: MpcProblem
-    u_ref: np.ndarray
-    preview: Preview
-    decay_time: float = 0.3  # [s], for Preview.DECAY
+    def __init__(self, problem: MpcProblem) -> None:
+        self.problem = problem
+        self.vest = problem.stage.vestibular
+        self.dt = problem.stage.dt
+        self.nodes = problem.node_periods
+        #: the window a controller asks for: every control period to the horizon's end [s]
+        self.offsets = self.dt * np.arange(self.nodes[-1] + 1)
+        self._lag = max(1, round(STEADY_WINDOW / self.dt))
+        self.reset()
 
-    def __post_init__(self) -> None:
-        vest = self.problem.stage.vestibular
-        object.__setattr__(self, "_x_ref", vest.states(self.u_ref))
-        object.__setattr__(self, "_y_ref", vest.simulate(self.u_ref))
+    def reset(self) -> None:
+        self._x: np.ndarray | None = None  # reference vestibular state at this step
+        self._u_prev: np.ndarray | None = None  # the previous step's first sample
+        self._X: np.ndarray | None = None  # known window: states (M, 12)
+        self._Y: np.ndarray | None = None  # … perceived (M, 6)
+        self._U: np.ndarray | None = None  # … and the samples (M, 6)
+        self._past = np.zeros((self._lag + 1, 6))  # ring of the last lag + 1 first samples
+        self._count = 0
+        self.steady_age = 0.0  # [s]
 
-    def window(self, k: int) -> tuple[np.ndarray, np.ndarray]:
-        """``(ŷ_ref (N+1, 6), ω_ref (N+1, 3))`` for the horizon starting at step ``k``."""
+    def _advance(self, u0: np.ndarray) -> None:
+        """Move the state to this step and update the steady age with its sample."""
+        vest = self.vest
+        if self._x is None:
+            self._x = vest.steady_state(u0)
+        else:
+            self._x = vest.A @ self._x + vest.B @ self._u_prev
+        self._u_prev = u0
+        k = self._count
+        self._past[k % (self._lag + 1)] = u0
+        moving = False
+        if k >= self._lag:
+            old = self._past[(k - self._lag) % (self._lag + 1)]
+            rate = np.abs(u0 - old) / (self._lag * self.dt)
+            moving = bool(np.any(rate > STEADY_RATE))
+        self.steady_age = 0.0 if moving else self.steady_age + self.dt
+        self._count = k + 1
+
+    def window(self, win: ReferenceWindow) -> tuple[np.ndarray, np.ndarray]:
+        """``(ŷ_ref (N+1, 6), ω_ref (N+1, 3))`` at the nodes for this step's window
+        (asked at :attr:`offsets`)."""
+        u = win.u
+        self._advance(u[0].copy())
+        if win.known:
+            y = self._known(u)
+            n_end = np.inf if not np.isfinite(win.end) else round((win.end - win.t) / self.dt)
+            idx = np.minimum(self.nodes, max(0, n_end))
+            return y[idx], u[idx, 3:6]
+        return self._predicted(u[self.nodes])
+
+    def _known(self, u: np.ndarray) -> np.ndarray:
+        """Perceived samples (M, 6) of a known window, shifted from the last step's."""
+        vest = self.vest
+        M = u.shape[0]
+        X, Y, U = self._X, self._Y, self._U
+        if X is not None and X.shape[0] == M and np.array_equal(U[1:], u[:-1]):
+            last = vest.A @ X[-1] + vest.B @ U[-1]
+            X[:-1], Y[:-1] = X[1:], Y[1:]
+            X[-1], Y[-1] = last, vest.C @ last + vest.D @ u[-1]
+            U[:] = u
+            return Y
+        X, Y = np.empty((M, self._x.size)), np.empty((M, 6))
+        x = self._x
+        for i in range(M):
+            X[i], Y[i] = x, vest.C @ x + vest.D @ u[i]
+            x = vest.A @ x + vest.B @ u[i]
+        self._X, self._Y, self._U = X, Y, u.copy()
+        return Y
+
+    def _predicted(self, u_seq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """A prediction at the nodes, each held over its interval."""
         pr = self.problem
         N = pr.horizon_steps
-        n = self.u_ref.shape[0]
-        T = pr.node_periods  # node times [control periods]
-        if self.preview is Preview.ORACLE:
-            idx = np.minimum(k + T, n - 1)
-            return self._y_ref[idx], self.u_ref[idx, 3:6]
-        u_now = self.u_ref[min(k, n - 1)]
-        if self.preview is Preview.DECAY:
-            rest = self.u_ref[0]
-            t_nodes = pr.stage.dt * T  # [s]
-            fade = np.exp(-t_nodes / self.decay_time)[:, None]
-            u_seq = rest + (u_now - rest) * fade
-        else:
-            u_seq = np.tile(u_now, (N + 1, 1))
-        x = self._x_ref[min(k, n - 1)]
+        x = self._x
         y = np.empty((N + 1, 6))
-        vest = pr.stage.vestibular  # C and D do not depend on the interval
+        vest = self.vest  # C and D do not depend on the interval
         for j in range(N + 1):
             y[j] = vest.C @ x + vest.D @ u_seq[j]
             if j < N:  # the reference held over interval j (its own exact discretisation)
                 vj = pr.stages[j].vestibular
                 x = vj.A @ x + vj.B @ u_seq[j]
         return y, u_seq[:, 3:6].copy()
-
-
-def _steady_age(u_ref: np.ndarray, dt: float) -> np.ndarray:
-    """How long the reference has been steady at each step [s], from the past alone (a
-    real-time loop knows as much): reset where a channel moved faster than
-    :data:`STEADY_RATE` over the last :data:`STEADY_WINDOW`, one period longer at each
-    steady step."""
-    lag = max(1, round(STEADY_WINDOW / dt))
-    moving = np.zeros(u_ref.shape[0], dtype=bool)
-    rate = np.abs(u_ref[lag:] - u_ref[:-lag]) / (lag * dt)
-    moving[lag:] = np.any(rate > STEADY_RATE, axis=1)
-    age = np.empty(u_ref.shape[0])
-    a = 0.0
-    for k, m in enumerate(moving):
-        a = 0.0 if m else a + dt
-        age[k] = a
-    return age
 
 
 class MpcController:
@@ -114,10 +153,14 @@ class MpcController:
     ----------
     config
         Whole configuration (platform, perception, mpc, solver).
-    profile
-        Reference, resampled to the control period ``config.mpc.control_period``.
     problem
         A problem built for ``config`` to reuse (built here when omitted).
+    solver
+        A solver for ``problem`` to reuse (made from ``config.solver`` when omitted).
+
+    Each step takes the measured state and the reference window a source answered at
+    :attr:`window_offsets` (:mod:`atlas_mpc.reference`); the controller holds no
+    profile.
     """
 
     name = "mpc"
@@ -125,40 +168,37 @@ class MpcController:
     def __init__(
         self,
         config: Config,
-        profile: Profile,
         problem: MpcProblem | None = None,
         solver: NlpSolver | RtiSolver | None = None,
     ) -> None:
         self.config = config
         self.problem = problem or build_problem(config)
         self.solver = solver or make_solver(self.problem, config.solver)
-        u_ref = np.hstack([profile.f_ref, profile.omega_ref])
-        self.preview = ReferencePreview(
-            self.problem, u_ref, config.mpc.preview, config.mpc.preview_decay_time
-        )
+        self.reference = PerceivedReference(self.problem)
+        #: times after each step's start at which the reference is asked [s]
+        self.window_offsets = self.reference.offsets
         self.safety = SafetyCheck(config)
         # a predicted window (hold, decay) is trusted less the further ahead it reaches:
         # its tracking terms fade with exp(−t/τ) over the horizon (weights, so √ here)
         self._t_nodes = self.problem.stage.dt * self.problem.node_periods  # [s]
-        self._steady_age = _steady_age(u_ref, self.problem.stage.dt)
         # the estimator's vestibular input, evaluated in place every step
         self._vestibular_input = BufferedFunction(self.problem.stage.vestibular_input)
         self.reset(PlatformState())
 
-    def _trust(self, k: int) -> np.ndarray:
-        """√ of the tracking-weight factor of each node for the window at step ``k``.
+    def _trust(self, known: bool, steady_age: float) -> np.ndarray:
+        """√ of the tracking-weight factor of each node.
 
-        1 with the oracle. A predicted window (hold, decay) fades as ``exp(−t/τ)``
-        with ``τ = preview_confidence_time + age``, ``age`` the time the reference has
-        been steady (no channel moving faster than :data:`STEADY_RATE`): a reference
-        that has held for a while is expected to hold on (braking, a turn); one that
-        keeps changing is trusted only near term (a lane change).
+        1 with a known future (the oracle). A predicted window (hold, decay) fades as
+        ``exp(−t/τ)`` with ``τ = preview_confidence_time + steady_age``, the age the
+        time the reference has been steady (no channel moving faster than
+        :data:`STEADY_RATE`): a reference that has held for a while is expected to hold
+        on (braking, a turn); one that keeps changing is trusted only near term (a lane
+        change).
         """
         tau0 = self.config.mpc.preview_confidence_time
-        if self.config.mpc.preview is Preview.ORACLE or not np.isfinite(tau0):
+        if known or not np.isfinite(tau0):
             return np.ones(self._t_nodes.size)
-        age = self._steady_age[min(k, self._steady_age.size - 1)]
-        return np.exp(-self._t_nodes / (2.0 * (tau0 + age)))
+        return np.exp(-self._t_nodes / (2.0 * (tau0 + steady_age)))
 
     def reset(self, state: PlatformState) -> None:
         stage = self.problem.stage
@@ -184,6 +224,7 @@ class MpcController:
         self._failures = 0  # unusable solves in a row
         self._started = False  # a solve has been accepted (the start-up is over)
         self.last_solution: SolveResult | None = None
+        self.reference.reset()
 
     def settings(self) -> dict:
         d = self.config.to_dict()
@@ -222,13 +263,16 @@ class MpcController:
             parts.update(p=z, v=w, a_prev=self._a_cmd_prev)
         return L.x.pack(parts)
 
-    def step(self, k: int, state: PlatformState) -> ControlStep:
+    def step(self, state: PlatformState, window: ReferenceWindow) -> ControlStep:
+        """The command for the period starting now, from the measured ``state`` and the
+        reference ``window`` (asked at :attr:`window_offsets`)."""
         t0 = time.perf_counter()
         pr = self.problem
         L = pr.layouts
         x0 = self.state_vector(state)
-        y_ref, w_ref = self.preview.window(k)
-        p = pr.pack_parameters(x0, y_ref, w_ref, a_start=state.a_G, confidence=self._trust(k))
+        y_ref, w_ref = self.reference.window(window)
+        trust = self._trust(window.known, self.reference.steady_age)
+        p = pr.pack_parameters(x0, y_ref, w_ref, a_start=state.a_G, confidence=trust)
         start_up = self._w is None and not self._started
         if self._w is None:
             w0 = pr.initial_guess(x0)

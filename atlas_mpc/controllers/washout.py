@@ -21,6 +21,7 @@ The desired attitude is ``q_d = q_tilt(φ, θ) ⊗ q_rot`` with ``q_rot`` the in
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 
 import control as ct
@@ -58,16 +59,119 @@ def translational_highpass(p: WashoutParams, axis: int) -> ct.TransferFunction:
     )
 
 
+class _Channel:
+    """One scalar filter, discretised with zero-order hold at ``dt`` and started at rest
+    of its first input; advanced one sample at a time."""
+
+    def __init__(self, tf: ct.TransferFunction, dt: float) -> None:
+        sysd = ct.sample_system(ct.tf2ss(tf), dt, method="zoh")
+        self.A, self.B, self.C, self.D = (np.asarray(m) for m in (sysd.A, sysd.B, sysd.C, sysd.D))
+        self.x: np.ndarray | None = None
+
+    def __call__(self, u: float) -> float:
+        if self.x is None:
+            self.x = np.linalg.solve(np.eye(self.A.shape[0]) - self.A, self.B[:, 0] * u)
+        y = (self.C @ self.x)[0] + self.D[0, 0] * u
+        self.x = self.A @ self.x + self.B[:, 0] * u
+        return y
+
+
 def _filter(tf: ct.TransferFunction, u: np.ndarray, dt: float) -> np.ndarray:
     """Discrete (ZOH) filter of ``u`` (n,), started at rest of its first value."""
-    sysd = ct.sample_system(ct.tf2ss(tf), dt, method="zoh")
-    A, B, C, D = (np.asarray(m) for m in (sysd.A, sysd.B, sysd.C, sysd.D))
-    x = np.linalg.solve(np.eye(A.shape[0]) - A, B[:, 0] * u[0])
-    y = np.empty_like(u)
-    for k in range(u.size):
-        y[k] = (C @ x)[0] + D[0, 0] * u[k]
-        x = A @ x + B[:, 0] * u[k]
-    return y
+    ch = _Channel(tf, dt)
+    return np.array([ch(v) for v in u])
+
+
+@dataclass(frozen=True)
+class WashoutSample:
+    """The washout's output for one sample: attitude ``q`` B → G, tilt ``(φ, θ)``
+    [rad], gantry ``p, v, a`` [m, m/s, m/s², G] and the unrendered translational
+    specific force [m/s²]."""
+
+    q: np.ndarray
+    tilt: np.ndarray
+    p_G: np.ndarray
+    v_G: np.ndarray
+    a_G: np.ndarray
+    translational_unused: np.ndarray
+
+
+class WashoutFilter:
+    """The classical washout (module docstring) as a causal filter: :meth:`step` takes
+    one reference sample ``(f [m/s²], ω [rad/s])``, FLU, per control period and returns
+    the desired motion at that sample. :meth:`copy` forks it (a look-ahead that leaves
+    this one as it was)."""
+
+    def __init__(self, config: Config) -> None:
+        p, dt = config.washout, config.mpc.control_period
+        self.params, self.dt = p, dt
+        self.threshold = config.perception.tilt_rate_threshold
+        self.gantry = config.gantry.enabled
+        self._hp = [_Channel(rotational_highpass(p), dt) for _ in range(3)]
+        self._lp = [_Channel(tilt_lowpass(p), dt) for _ in range(2)]
+        self._tr = [_Channel(translational_highpass(p, i), dt) for i in range(3)]
+        self._tilt: np.ndarray | None = None
+        self._q_rot = np.array([1.0, 0.0, 0.0, 0.0])
+        self._f0z: float | None = None
+        self._p, self._v = np.zeros(3), np.zeros(3)
+
+    def copy(self) -> WashoutFilter:
+        other = copy.copy(self)
+        other._hp, other._lp, other._tr = (
+            [copy.copy(c) for c in chans] for chans in (self._hp, self._lp, self._tr)
+        )
+        return other
+
+    def _tilt_step(self, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Tilt coordination, rate-limited to the tilt threshold; and the low-passed
+        horizontal specific force."""
+        p, g = self.params, GRAVITY
+        f_lp = np.array([self._lp[0](f[0]), self._lp[1](f[1])])
+        target = np.array(
+            [np.arcsin(np.clip(f_lp[1] / g, -1, 1)), np.arcsin(np.clip(-f_lp[0] / g, -1, 1))]
+        )
+        target = np.clip(target, -p.tilt_max, p.tilt_max)
+        if self._tilt is None:
+            self._tilt = target
+        else:
+            lim = self.threshold * self.dt
+            self._tilt = self._tilt + np.clip(target - self._tilt, -lim, lim)
+        return self._tilt, f_lp
+
+    def step(self, f: np.ndarray, omega: np.ndarray) -> WashoutSample:
+        f, omega = np.asarray(f, float), np.asarray(omega, float)
+        w_hp = np.array([self._hp[i](omega[i]) for i in range(3)])
+        tilt, f_lp = self._tilt_step(f)
+        qt = quat_multiply(
+            quat_from_axis_angle([0, 0, 1], 0.0),
+            quat_multiply(
+                quat_from_axis_angle([0, 1, 0], tilt[1]), quat_from_axis_angle([1, 0, 0], tilt[0])
+            ),
+        )
+        q = quat_multiply(qt, self._q_rot)
+        q /= np.linalg.norm(q)
+        ang = np.linalg.norm(w_hp) * self.dt  # the rotational channel's integral
+        if ang > 0:
+            self._q_rot = quat_multiply(self._q_rot, quat_from_axis_angle(w_hp, ang))
+        if self._f0z is None:
+            self._f0z = f[2]
+        p_G, v_G, a_G = self._p, self._v, np.zeros(3)
+        trans = np.zeros(3)
+        if self.gantry:
+            # the vehicle's translational acceleration seen from the platform's attitude,
+            # a = R(q_d) f_ref + g_G (Reid & Nahon), high-passed per axis of G
+            a_raw = quat_to_rotation(q) @ f
+            a_raw[2] -= GRAVITY
+            a_G = np.array([self._tr[i](a_raw[i]) for i in range(3)])
+            self._p, self._v = double_integrator_step(p_G, v_G, a_G, self.dt)
+        else:
+            trans = np.array([f[0] - f_lp[0], f[1] - f_lp[1], f[2] - self._f0z])
+        return WashoutSample(q, tilt.copy(), p_G, v_G, a_G, trans)
+
+
+def body_rate(q0: np.ndarray, q1: np.ndarray, dt: float) -> np.ndarray:
+    """The body rate [rad/s] that carries ``q0`` to ``q1`` over ``dt``."""
+    return quat_to_rotation_vector(quat_multiply(quat_conjugate(q0), q1)) / dt
 
 
 @dataclass(frozen=True, eq=False)
@@ -97,77 +201,27 @@ class WashoutTrajectory:
 
 
 def washout_trajectory(config: Config, profile: Profile) -> WashoutTrajectory:
-    """Run the classical washout over a profile on the control grid."""
-    p, dt = config.washout, config.mpc.control_period
-    thr = config.perception.tilt_rate_threshold
-    n = profile.t.size
-    w_hp = np.column_stack(
-        [_filter(rotational_highpass(p), profile.omega_ref[:, i], dt) for i in range(3)]
-    )
-    f_lp = np.column_stack([_filter(tilt_lowpass(p), profile.f_ref[:, i], dt) for i in (0, 1)])
-    target = np.column_stack(
-        [
-            np.arcsin(np.clip(f_lp[:, 1] / GRAVITY, -1, 1)),
-            np.arcsin(np.clip(-f_lp[:, 0] / GRAVITY, -1, 1)),
-        ]
-    )
-    target = np.clip(target, -p.tilt_max, p.tilt_max)
-    tilt = np.empty_like(target)
-    tilt[0] = target[0]
-    for k in range(1, n):  # rate limit
-        tilt[k] = tilt[k - 1] + np.clip(target[k] - tilt[k - 1], -thr * dt, thr * dt)
-    q_rot = np.empty((n, 4))
-    q_rot[0] = [1.0, 0, 0, 0]
-    for k in range(1, n):
-        w = w_hp[k - 1]
-        ang = np.linalg.norm(w) * dt
-        dq = quat_from_axis_angle(w, ang) if ang > 0 else np.array([1.0, 0, 0, 0])
-        q_rot[k] = quat_multiply(q_rot[k - 1], dq)
-    q = np.empty((n, 4))
-    for k in range(n):
-        qt = quat_multiply(
-            quat_from_axis_angle([0, 0, 1], 0.0),
-            quat_multiply(
-                quat_from_axis_angle([0, 1, 0], tilt[k, 1]),
-                quat_from_axis_angle([1, 0, 0], tilt[k, 0]),
-            ),
-        )
-        q[k] = quat_multiply(qt, q_rot[k])
-        q[k] /= np.linalg.norm(q[k])
+    """Run the classical washout (:class:`WashoutFilter`) over a profile on the control
+    grid; body rates and accelerations by differencing the attitude on the grid (the
+    last sample repeats the one before)."""
+    dt = config.mpc.control_period
+    filt = WashoutFilter(config)
+    out = [filt.step(f, w) for f, w in zip(profile.f_ref, profile.omega_ref, strict=True)]
+    n = len(out)
+    q = np.array([o.q for o in out])
     omega = np.zeros((n, 3))
     for k in range(n - 1):  # rate that carries q_k to q_{k+1} over dt
-        omega[k] = quat_to_rotation_vector(quat_multiply(quat_conjugate(q[k]), q[k + 1])) / dt
+        omega[k] = body_rate(q[k], q[k + 1], dt)
     omega[-1] = omega[-2] if n > 1 else 0.0
     alpha = np.zeros((n, 3))
     alpha[:-1] = np.diff(omega, axis=0) / dt
-    trans = np.column_stack(
-        [
-            profile.f_ref[:, i] - _filter(tilt_lowpass(p), profile.f_ref[:, i], dt)
-            if i < 2
-            else profile.f_ref[:, i] - profile.f_ref[0, i]
-            for i in range(3)
-        ]
-    )
-    p_G, v_G, a_G = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3))
-    if config.gantry.enabled:
-        # the vehicle's translational acceleration seen from the platform's attitude,
-        # a = R(q_d) f_ref + g_G (Reid & Nahon), high-passed per axis of G
-        a_raw = np.array([quat_to_rotation(q[k]) @ profile.f_ref[k] for k in range(n)])
-        a_raw[:, 2] -= GRAVITY
-        a_G = np.column_stack(
-            [_filter(translational_highpass(p, i), a_raw[:, i], dt) for i in range(3)]
-        )
-        for k in range(n):
-            if k + 1 < n:
-                p_G[k + 1], v_G[k + 1] = double_integrator_step(p_G[k], v_G[k], a_G[k], dt)
-        trans = np.zeros((n, 3))
     return WashoutTrajectory(
         q=q,
         omega_B=omega,
         alpha_B=alpha,
-        tilt=tilt,
-        translational_unused=trans,
-        p_G=p_G,
-        v_G=v_G,
-        a_G=a_G,
+        tilt=np.array([o.tilt for o in out]),
+        translational_unused=np.array([o.translational_unused for o in out]),
+        p_G=np.array([o.p_G for o in out]),
+        v_G=np.array([o.v_G for o in out]),
+        a_G=np.array([o.a_G for o in out]),
     )
