@@ -682,7 +682,10 @@ class SimulationParams:
     """Closed-loop plant settings: integrator tolerances and model mismatch.
 
     The plant uses the nominal platform scaled by the ``*_scale`` factors (1: no
-    mismatch) and always the exact kinematics.
+    mismatch) and always the exact kinematics. ``integrator`` is ``rk45`` (scipy's
+    adaptive ``solve_ivp`` with ``rtol``/``atol``) or ``rk4`` (CasADi, fixed steps of at
+    most ``rk4_step`` seconds: about 100 times faster, what the virtual platform runs in
+    real time).
     """
 
     mass_scale: float = 1.0
@@ -690,10 +693,18 @@ class SimulationParams:
     friction_scale: float = 1.0
     rtol: float = 1e-8
     atol: float = 1e-10
+    integrator: str = "rk45"
+    rk4_step: float = 0.001  # [s]
 
     def __post_init__(self) -> None:
-        bounds = {"rtol": (1e-13, 1e-2), "atol": (1e-15, 1e-2)}
+        if self.integrator not in ("rk45", "rk4"):
+            raise ConfigError(
+                "must be 'rk45' or 'rk4'", field="simulation.integrator", value=self.integrator
+            )
+        bounds = {"rtol": (1e-13, 1e-2), "atol": (1e-15, 1e-2), "rk4_step": (1e-5, 0.1)}
         for f in dataclasses.fields(self):
+            if f.name == "integrator":
+                continue
             v = _finite_positive(f"simulation.{f.name}", getattr(self, f.name))
             lo, hi = bounds.get(f.name, (0.1, 10.0))  # scales: a tenth to ten times nominal
             if not lo <= v <= hi:

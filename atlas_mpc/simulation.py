@@ -23,6 +23,7 @@ import gc
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
+import casadi as ca
 import numpy as np
 from scipy.integrate import solve_ivp
 
@@ -73,6 +74,9 @@ class Plant:
         self.model = AtlasPlatform(self.params, "exact")
         self.gantry = config.gantry if config.gantry.enabled else None
         self.rtol, self.atol = config.simulation.rtol, config.simulation.atol
+        self.integrator = config.simulation.integrator
+        self._rk4_step = config.simulation.rk4_step
+        self._rk4: dict[float, ca.Function] = {}  # one function per period length
         self._N0, self._G, self._G_acc = normal_force_map(self.params, self.model.geometry)
 
     def traction(self, tau_cmd: np.ndarray, accel_centre_G: np.ndarray | None = None) -> Traction:
@@ -123,6 +127,34 @@ class Plant:
                 dx[PLANT_STATE["a"]] = lag_derivative(X["a"], a_cmd, self.gantry)
         return dx
 
+    def _rk4_function(self, dt: float) -> ca.Function:
+        """One period ``dt`` of classical RK4 in equal steps of at most ``rk4_step``:
+        ``(x, τ, a_sat) → x⁺`` with the servo's saturated command ``a_sat`` held (the
+        same right-hand side as :meth:`_rhs`, on CasADi symbols)."""
+        if dt not in self._rk4:
+            x, tau, a_sat = ca.SX.sym("x", 16), ca.SX.sym("tau", 3), ca.SX.sym("a", 3)
+            lag = self.gantry.lag_time_constant if self.gantry is not None else 0.0
+
+            def rhs(s):
+                parts = [self.model.state_derivative(s[0:7], tau)]
+                if self.gantry is None:
+                    parts.append(ca.SX.zeros(9))
+                else:
+                    parts += [s[PLANT_STATE["v"]], s[PLANT_STATE["a"]]]
+                    parts.append((a_sat - s[PLANT_STATE["a"]]) / lag if lag > 0 else ca.SX.zeros(3))
+                return ca.vertcat(*parts)
+
+            m = max(1, int(np.ceil(dt / self._rk4_step - 1e-9)))
+            h, s = dt / m, x
+            for _ in range(m):
+                k1 = rhs(s)
+                k2 = rhs(s + h / 2 * k1)
+                k3 = rhs(s + h / 2 * k2)
+                k4 = rhs(s + h * k3)
+                s = s + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            self._rk4[dt] = ca.Function("plant_rk4", [x, tau, a_sat], [s])
+        return self._rk4[dt]
+
     def step(
         self, x: np.ndarray, tau: np.ndarray, dt: float, accel_cmd_G: np.ndarray | None = None
     ) -> np.ndarray:
@@ -136,6 +168,15 @@ class Plant:
             x = x.copy()
             amax = self.gantry.acceleration_max_G
             x[PLANT_STATE["a"]] = np.clip(a_cmd, -amax, amax)
+        if self.integrator == "rk4":
+            a_sat = (
+                a_cmd
+                if self.gantry is None
+                else np.clip(a_cmd, -self.gantry.acceleration_max_G, self.gantry.acceleration_max_G)
+            )
+            xn = np.asarray(self._rk4_function(float(dt))(x, tau, a_sat)).ravel()
+            xn[0:4] /= np.linalg.norm(xn[0:4])
+            return xn
         sol = solve_ivp(
             lambda _t, s: self._rhs(s, tau, a_cmd),
             (0.0, dt),
