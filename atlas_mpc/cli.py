@@ -87,6 +87,79 @@ def _cmd_cue(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_live(args: argparse.Namespace) -> int:
+    from atlas_mpc.config import load_config
+    from atlas_mpc.live.run import format_live_summary, run_live
+
+    config = load_config(args.config)
+    if args.preview is not None:
+        config = config.replace("mpc.preview", args.preview)
+    elif config.mpc.preview == "oracle":  # the default: live takes the causal hold
+        config = config.replace("mpc.preview", "hold")
+    input_spec = args.input
+    if args.demo is not None and input_spec is None:
+        input_spec = "jsbsim:127.0.0.1:0"
+    if input_spec is None:
+        raise AtlasMpcError("live needs --input jsbsim:HOST:PORT or atlas:HOST:PORT (or --demo)")
+    out = args.out or f"runs/live_{time.strftime('%Y%m%d-%H%M%S')}"
+    print(f"live: cueing {input_spec} on {args.platform} for {args.duration:g} s; "
+          "Ctrl-C washes out to neutral and stops", file=sys.stderr, flush=True)  # fmt: skip
+    run = run_live(
+        config,
+        input_spec,
+        args.platform,
+        controller=args.controller,
+        duration=args.duration,
+        out_dir=out,
+        force=args.force,
+        demo=args.demo,
+    )
+    print(format_live_summary(run))
+    return 0
+
+
+def _cmd_platform(args: argparse.Namespace) -> int:
+    from atlas_mpc.config import Config, load_config
+    from atlas_mpc.live.run import platform_main
+
+    if args.config_json:
+        config = Config.from_dict(json.loads(Path(args.config_json).read_text()))
+    else:
+        config = load_config(args.config)
+    config = config.replace("simulation.integrator", args.integrator)
+    return platform_main(config, args.listen, args.idle_exit)
+
+
+def _live_parsers(sub, previews, controllers) -> None:
+    p = sub.add_parser("live", help="cue a running simulator over UDP at the control rate")
+    p.add_argument("--input", metavar="KIND:HOST:PORT",
+                   help="where to listen for the vehicle: jsbsim:HOST:PORT (JSBSim's UDP "
+                   "output) or atlas:HOST:PORT (the atlas packet, docs/design.md §10)")  # fmt: skip
+    p.add_argument("--platform", default="virtual",
+                   help="the platform link HOST:PORT, or virtual (default: the virtual "
+                   "platform as a child process)")  # fmt: skip
+    p.add_argument("--duration", type=float, default=60.0, help="seconds to cue (default 60)")
+    p.add_argument("--out", metavar="DIR", help="run directory (default runs/live_<time>)")
+    p.add_argument("--force", action="store_true", help="replace an earlier run in --out")
+    p.add_argument("--config", metavar="FILE", help="TOML configuration ([live] table)")
+    p.add_argument("--controller", choices=[c for c in controllers if c != "washout"],
+                   default="mpc")  # fmt: skip
+    p.add_argument("--preview", choices=[x for x in previews if x != "oracle"],
+                   help="causal preview (default hold)")  # fmt: skip
+    p.add_argument("--demo", choices=["jsbsim"],
+                   help="also fly JSBSim's F-16 demo (a roll, a pull-up) in real time")  # fmt: skip
+    p.set_defaults(func=_cmd_live)
+    p = sub.add_parser("platform", help="the virtual platform: the plant behind the UDP link")
+    p.add_argument("--listen", default="127.0.0.1:5140", metavar="HOST:PORT")
+    p.add_argument("--config", metavar="FILE", help="TOML configuration")
+    p.add_argument("--config-json", metavar="FILE", help=argparse.SUPPRESS)
+    p.add_argument("--integrator", choices=["rk4", "rk45"], default="rk4",
+                   help="the plant's integrator (default rk4: real time with margin)")  # fmt: skip
+    p.add_argument("--idle-exit", type=float, default=None, metavar="S",
+                   help="exit after S seconds without a packet")  # fmt: skip
+    p.set_defaults(func=_cmd_platform)
+
+
 def _cmd_compare(args: argparse.Namespace) -> int:
     from atlas_mpc.config import load_config
     from atlas_mpc.jobs import compare
@@ -404,6 +477,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_check)
 
     _import_parser(sub)
+    _live_parsers(sub, PREVIEWS, CONTROLLERS)
+
     p = sub.add_parser("profiles", help="list the bundled profiles (use a name as a file)")
     p.set_defaults(func=_cmd_profiles)
 

@@ -790,6 +790,41 @@ class LqrParams:
 
 
 @dataclass(frozen=True)
+class LiveParams:
+    """Live mode (``atlas-mpc live``, docs/design.md §10): the watchdogs, the wash-out
+    to neutral and the real-time budget. Times in seconds."""
+
+    stream_timeout: float = 0.25  # no vehicle sample this long: wash out to neutral
+    platform_timeout: float = 0.1  # no platform state this long: brake and stop
+    platform_wait: float = 0.004  # how long a period waits for the platform's answer
+    neutral_time_constant: float = 0.5  # the reference's decay toward neutral
+    resume_time: float = 1.0  # the blend from neutral back to the stream (and at start)
+    restart_after: float = 0.5  # time going backwards this long: the simulator restarted
+    shutdown_timeout: float = 60.0  # longest wash-out at the end, SIGINT or SIGTERM
+    brake_time: float = 1.0  # the brake commanded after the platform state is lost
+    time_budget_ms: float = 6.0  # the step's budget where solver.time_budget_ms is inf
+    neutral_tilt: float = 0.02  # [rad] neutral: roll and pitch within this,
+    neutral_rate: float = 0.01  # [rad/s] body rates within this,
+    neutral_position: float = 0.05  # [m] the gantry this close to its centre
+    neutral_speed: float = 0.02  # [m/s] and this slow
+    neutral_return_rate: float = 0.1  # [rad/s] the return to upright turns this fast at most
+    neutral_return_frequency: float = 0.6  # [rad/s] the gantry's path to its centre
+    neutral_return_speed: float = 0.3  # [m/s] … its speed
+    neutral_return_accel: float = 0.3  # [m/s²] … its acceleration
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            v = _finite_positive(f"live.{f.name}", getattr(self, f.name))
+            object.__setattr__(self, f.name, v)
+        if self.platform_wait >= self.platform_timeout:
+            raise ConfigError(
+                f"must be below live.platform_timeout = {self.platform_timeout:g} s",
+                field="live.platform_wait",
+                value=self.platform_wait,
+            )
+
+
+@dataclass(frozen=True)
 class Config:
     """The whole configuration of a run: one frozen object per TOML table."""
 
@@ -801,6 +836,7 @@ class Config:
     simulation: SimulationParams = field(default_factory=SimulationParams)
     washout: WashoutParams = field(default_factory=WashoutParams)
     lqr: LqrParams = field(default_factory=LqrParams)
+    live: LiveParams = field(default_factory=LiveParams)
 
     def __post_init__(self) -> None:
         # cross-table check: at the lowest mass the limits are designed for, the sphere
@@ -891,7 +927,16 @@ class Config:
     def to_dict(self) -> dict[str, Any]:
         """Plain-data form (SI units, radians) for ``run.json``."""
         out: dict[str, Any] = {"platform": self.platform.to_dict()}
-        for name in ("gantry", "perception", "mpc", "solver", "simulation", "washout", "lqr"):
+        for name in (
+            "gantry",
+            "perception",
+            "mpc",
+            "solver",
+            "simulation",
+            "washout",
+            "lqr",
+            "live",
+        ):
             out[name] = {
                 k: (str(v) if isinstance(v, enum.Enum) else v)
                 for k, v in dataclasses.asdict(getattr(self, name)).items()
@@ -909,6 +954,7 @@ _SECTIONS: dict[str, tuple[type, Mapping[str, tuple[str, bool]]]] = {
     "simulation": (SimulationParams, {}),
     "washout": (WashoutParams, {"tilt_max_deg": ("tilt_max", False)}),
     "lqr": (LqrParams, {}),
+    "live": (LiveParams, {}),
 }
 
 

@@ -111,7 +111,7 @@ def _write_csv(path: Path, header: list[str], data: np.ndarray) -> None:
 
 #: The files of a run directory; a directory holding these and nothing else is an
 #: earlier run, which ``force=True`` may replace.
-RUN_FILES = ("commands.csv", "trajectory.csv", "run.json", "report.html")
+RUN_FILES = ("commands.csv", "trajectory.csv", "run.json", "report.html", "reference.csv")
 
 
 def is_run_dir(d: Path) -> bool:
@@ -133,9 +133,12 @@ def fill_run_dir(
     extra: dict[str, Any] | None = None,
     *,
     report: bool = False,
+    reference: Profile | None = None,
 ) -> None:
     """Write the run files into the (staging) directory ``d`` (with ``report``, a
-    one-run ``report.html`` with the figures of ``compare``)."""
+    one-run ``report.html`` with the figures of ``compare``; with ``reference``, that
+    profile as ``reference.csv``: the reference a live run's controller was fed, which
+    ``cue`` reproduces)."""
     _write_csv(
         d / "commands.csv",
         COMMAND_COLUMNS,
@@ -160,6 +163,12 @@ def fill_run_dir(
         **(extra or {}),
     }
     (d / "run.json").write_text(dumps_json(run), encoding="utf-8")
+    if reference is not None:
+        from atlas_mpc.profilegen.writer import write_profile_csv
+
+        meta = {"source": "atlas-mpc live", "frame": "flu", **reference.metadata}
+        write_profile_csv(d / "reference.csv", reference.t, reference.f_ref,
+                          reference.omega_ref, meta, check=False, digits=17)  # fmt: skip
     if report:
         from atlas_mpc.report.html import build_report
 
@@ -177,6 +186,7 @@ def write_run(
     *,
     force: bool = False,
     report: bool = False,
+    reference: Profile | None = None,
 ) -> Path:
     """Write a complete run directory atomically (``report``: with ``report.html``).
 
@@ -185,7 +195,9 @@ def write_run(
     and leaves it untouched.
     """
     with staged_dir(out_dir, force=force, is_previous=is_run_dir, kind="run") as tmp:
-        fill_run_dir(tmp, result, config, profile, metrics, extra, report=report)
+        fill_run_dir(
+            tmp, result, config, profile, metrics, extra, report=report, reference=reference
+        )
     return Path(out_dir)
 
 

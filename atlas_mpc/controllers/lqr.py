@@ -130,9 +130,23 @@ class LqrController:
         """The command for the period starting now, from the measured ``state`` and the
         reference ``window`` (asked at :attr:`window_offsets`)."""
         t0 = time.perf_counter()
-        q, omega_B = state.q, state.omega_B
         ref, w_d, a_d = self.desired(window)
-        q_d = ref.q
+        return self.track(state, ref.q, w_d, a_d, (ref.p_G, ref.v_G, ref.a_G), t0)
+
+    def track(
+        self,
+        state: PlatformState,
+        q_d: np.ndarray,
+        w_d: np.ndarray,
+        a_d: np.ndarray,
+        gantry_d: tuple[np.ndarray, np.ndarray, np.ndarray],
+        t0: float | None = None,
+    ) -> ControlStep:
+        """The LQR law toward a desired motion: attitude ``q_d`` (B → G), body rate
+        ``w_d`` [rad/s] and acceleration ``a_d`` [rad/s²], gantry ``(p, v, a)``
+        [m, m/s, m/s², G]; the command has passed the safety layer."""
+        t0 = time.perf_counter() if t0 is None else t0
+        q, omega_B = state.q, state.omega_B
         R, R_d = quat_to_rotation(q), quat_to_rotation(q_d)
         e_att = quat_to_rotation_vector(quat_multiply(quat_conjugate(q_d), q))  # in B
         e_rate = omega_B - R.T @ R_d @ w_d
@@ -144,8 +158,9 @@ class LqrController:
             tau = tau + self.model.inverse_dynamics(q_d, R_d @ w_d, R_d @ a_d)
         accel = np.zeros(3)
         if self.K_gantry is not None:
-            e = np.vstack([state.p_G - ref.p_G, state.v_G - ref.v_G])  # (2, 3)
-            accel = ref.a_G - (self.K_gantry @ e).ravel()
+            p_d, v_d, acc_d = gantry_d
+            e = np.vstack([state.p_G - p_d, state.v_G - v_d])  # (2, 3)
+            accel = acc_d - (self.K_gantry @ e).ravel()
         safe = self.safety.check(state, tau, accel)
         return ControlStep(
             tau=safe.tau,

@@ -109,7 +109,11 @@ def _patched_f16_dir(root: Path) -> Path:
 F16_PATCH = "fcs/flaperon-summer takes right - left flaperon (symmetric flap), not right + left"
 
 
-def _fdm(model: str, ic: dict, *, patched_f16: bool = False, seed: int = 1):
+def _fdm(
+    model: str, ic: dict, *, patched_f16: bool = False, seed: int = 1, output: str | None = None
+):
+    """A loaded model at its initial conditions (``output``: an output directive file,
+    set before the initial conditions run, as JSBSim needs)."""
     jsbsim = _require_jsbsim()
     root = Path(jsbsim.get_default_root_dir())
     fdm = jsbsim.FGFDMExec(str(root), None)
@@ -123,6 +127,8 @@ def _fdm(model: str, ic: dict, *, patched_f16: bool = False, seed: int = 1):
     if tmp is not None:
         shutil.rmtree(tmp, ignore_errors=True)
     fdm.set_dt(1.0 / SIM_HZ)
+    if output is not None:
+        fdm.set_output_directive(output)
     fdm["simulation/randomseed"] = seed
     for k, v in ic.items():
         fdm[k] = v

@@ -59,12 +59,14 @@ def write_profile_csv(
     extra: Mapping[str, np.ndarray] | None = None,
     *,
     check: bool = True,
+    digits: int = 9,
 ) -> Path:
     """Write ``t, fx, fy, fz, wx, wy, wz`` (+ ``extra`` columns), FLU axes, SI units.
 
     The file is written to a temporary name, read back with the project's loader
     and (``check``) checked with :func:`atlas_mpc.consistency.check_consistency`;
-    only a file that loads and passes replaces ``path``.
+    only a file that loads and passes replaces ``path``. Values are written with
+    ``digits`` significant digits (17: exactly).
 
     Raises
     ------
@@ -90,7 +92,7 @@ def write_profile_csv(
     lines = [f"# {k}: {v}" for k, v in meta.items()]
     lines.append(",".join(cols))
     data = np.column_stack(list(cols.values()))
-    lines.extend(",".join(f"{x:.9g}" for x in row) for row in data)
+    lines.extend(",".join(f"{x:.{digits}g}" for x in row) for row in data)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:

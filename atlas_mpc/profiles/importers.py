@@ -125,6 +125,61 @@ def _jsbsim_name(column: str) -> str:
     return c.replace(" ", "_") if "/" in c and "(" not in c else c
 
 
+def _short_names() -> dict[str, str]:
+    """A property's last path component → its path (JSBSim's UDP labels name
+    properties by the last component, ``a-pilot-x-ft sec2``)."""
+    out = {}
+    for kind, patterns in _JSBSIM_PROPERTIES.items():
+        for pattern, _ in patterns:
+            for a in _AXIS_LETTERS[kind]:
+                path = pattern.format(a=a)
+                out[path.rsplit("/", 1)[1]] = path
+    return out
+
+
+def _jsbsim_found(header: list[str]) -> tuple[dict[str, str], dict[str, str]]:
+    """Profile column → (the header's column, its unit) of JSBSim's names found."""
+    short = _short_names()
+    by_name = {_jsbsim_name(c): c for c in header}
+    for c in header:  # a UDP label: the last component, underscores written as spaces
+        path = short.get(c.strip().replace(" ", "_"))
+        if path is not None:
+            by_name.setdefault(path, c)
+    columns, units = {"t": by_name.get("Time", "Time")}, {"t": "s"}
+    for kind, targets in _PROFILE_COLUMNS.items():
+        for pattern, unit in _JSBSIM_PROPERTIES[kind] + _JSBSIM_GROUPS.get(kind, []):
+            names = [pattern.format(a=a, A=a.upper()) for a in _AXIS_LETTERS[kind]]
+            if all(n in by_name for n in names):
+                for target, n in zip(targets, names, strict=True):
+                    columns[target], units[target] = by_name[n], unit
+                break
+    return columns, units
+
+
+_JSBSIM_NEEDED = (
+    ("fx", "a-pilot-[xyz]-ft_sec2 or n-pilot-[xyz]-norm"),
+    ("wx", "velocities/[pqr]-rad_sec"),
+)
+
+
+def jsbsim_columns(header: list[str]) -> tuple[dict[str, str], dict[str, str]]:
+    """The time, specific-force and body-rate columns of JSBSim's names (a CSV header,
+    or the ``<LABELS>`` of its UDP stream, whose underscores are spaces): profile column
+    (``t``, ``fx`` … ``wz``) → header name, and → unit.
+
+    Raises
+    ------
+    ValueError
+        Naming the properties that are missing.
+    """
+    columns, units = _jsbsim_found(header)
+    for need, what in _JSBSIM_NEEDED:
+        if need not in columns:
+            raise ValueError(f"no {what}")
+    keep = ("t", *_PROFILE_COLUMNS["f"], *_PROFILE_COLUMNS["w"])
+    return {k: columns[k] for k in keep}, {k: units[k] for k in keep}
+
+
 def jsbsim_spec(table: Table, *, eyepoint: np.ndarray | None = None) -> ImportSpec:
     """The :class:`ImportSpec` of a JSBSim CSV log (module docstring).
 
@@ -134,16 +189,8 @@ def jsbsim_spec(table: Table, *, eyepoint: np.ndarray | None = None) -> ImportSp
         No specific force or body rates among the columns (naming what is looked for).
     """
     by_name = {_jsbsim_name(c): c for c in table.header}
-    columns, units = {"t": by_name.get("Time", "Time")}, {"t": "s"}
-    for kind, targets in _PROFILE_COLUMNS.items():
-        for pattern, unit in _JSBSIM_PROPERTIES[kind] + _JSBSIM_GROUPS.get(kind, []):
-            names = [pattern.format(a=a, A=a.upper()) for a in _AXIS_LETTERS[kind]]
-            if all(n in by_name for n in names):
-                for target, n in zip(targets, names, strict=True):
-                    columns[target], units[target] = by_name[n], unit
-                break
-    for need, what in (("fx", "a-pilot-[xyz]-ft_sec2 or n-pilot-[xyz]-norm"),
-                       ("wx", "velocities/[pqr]-rad_sec")):  # fmt: skip
+    columns, units = _jsbsim_found(table.header)
+    for need, what in _JSBSIM_NEEDED:
         if need not in columns:
             raise ProfileError(
                 f"a JSBSim log without {what}: add those properties to the <output> directive",

@@ -1,0 +1,213 @@
+"""Packet formats of live mode (docs/design.md §10): every packet is one UDP datagram.
+
+All binary packets are little-endian, float64 in SI units, and start with a 4-byte
+magic, a ``uint16`` version (:data:`VERSION`) and a ``uint16`` field of flags or frame:
+
+* **vehicle sample** (simulator → controller), magic ``ATLV``, 68 bytes:
+  ``magic, version, frame (0 FLU, 1 FRD), uint32 seq, float64 t [s], f [m/s²] × 3,
+  ω [rad/s] × 3``: the vehicle's specific force and angular velocity at its driver's
+  head, body axes of ``frame``, at simulator time ``t``.
+* **command** (controller → platform), magic ``ATLC``, 64 bytes:
+  ``magic, version, flags, uint32 seq, float64 t [s], τ₁..τ₃ [N·m],
+  gantry a_x, a_y, a_z [m/s², G]``; flags :data:`CMD_QUERY` (send the state, apply
+  nothing), :data:`CMD_NEUTRAL` (washing out), :data:`CMD_BRAKE` (the brake to rest),
+  :data:`CMD_FALLBACK` (not a fresh solve).
+* **platform state** (platform → controller), magic ``ATLS``, 164 bytes:
+  ``magic, version, flags, uint32 seq (of the command last applied), float64 t [s]
+  (the platform's time), q (w, x, y, z; B → G) × 4, Ω_B [rad/s] × 3, wheel speeds
+  [rad/s] × 3, gantry p [m] × 3, v [m/s] × 3, a [m/s²] × 3 (G)``; flag
+  :data:`STATE_WATCHDOG` (the platform is braking on its own: no command came).
+
+JSBSim's own UDP output (``<output type="SOCKET" protocol="UDP">``) is text: a
+``<LABELS>`` datagram naming the columns (``Time`` and each property, underscores
+written as spaces), then one line of comma-separated values per datagram.
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass
+
+import numpy as np
+
+from atlas_mpc.profiles.axes import parse_axes
+from atlas_mpc.profiles.importers import jsbsim_columns
+from atlas_mpc.profiles.units import COLUMN_KINDS, si_factor
+
+VERSION = 1
+VEHICLE = struct.Struct("<4sHHId3d3d")
+COMMAND = struct.Struct("<4sHHId3d3d")
+STATE = struct.Struct("<4sHHId4d3d3d3d3d3d")
+VEHICLE_MAGIC, COMMAND_MAGIC, STATE_MAGIC = b"ATLV", b"ATLC", b"ATLS"
+FRAMES = {0: "flu", 1: "frd"}
+
+CMD_QUERY, CMD_NEUTRAL, CMD_BRAKE, CMD_FALLBACK = 1, 2, 4, 8
+STATE_WATCHDOG = 1
+
+
+class PacketError(ValueError):
+    """A datagram that is not a valid packet; ``cause`` names the drop counter."""
+
+    def __init__(self, cause: str, message: str) -> None:
+        super().__init__(message)
+        self.cause = cause
+
+
+@dataclass(frozen=True)
+class VehicleSample:
+    """One vehicle sample, SI and FLU: ``t`` [s] the simulator's time, ``f`` [m/s²],
+    ``omega`` [rad/s]; ``seq`` the sender's sequence number (None: none sent)."""
+
+    t: float
+    f: np.ndarray
+    omega: np.ndarray
+    seq: int | None = None
+
+
+@dataclass(frozen=True)
+class Command:
+    seq: int
+    t: float
+    tau: np.ndarray
+    accel_G: np.ndarray
+    flags: int = 0
+
+
+@dataclass(frozen=True)
+class StateMessage:
+    seq: int
+    t: float
+    q: np.ndarray
+    omega_B: np.ndarray
+    wheel_speeds: np.ndarray
+    p_G: np.ndarray
+    v_G: np.ndarray
+    a_G: np.ndarray
+    flags: int = 0
+
+
+def _header(data: bytes, layout: struct.Struct, magic: bytes) -> tuple:
+    if len(data) != layout.size:
+        raise PacketError("malformed", f"{len(data)} bytes, expected {layout.size}")
+    fields = layout.unpack(data)
+    if fields[0] != magic:
+        raise PacketError("malformed", f"magic {fields[0]!r}, expected {magic!r}")
+    if fields[1] != VERSION:
+        raise PacketError("version", f"version {fields[1]}, expected {VERSION}")
+    values = np.array(fields[4:], dtype=float)
+    if not np.all(np.isfinite(values)):
+        raise PacketError("non_finite", "a non-finite value")
+    return fields[2], fields[3], values
+
+
+def encode_vehicle(seq: int, t: float, f, omega, frame: str = "flu") -> bytes:
+    code = {v: k for k, v in FRAMES.items()}[frame]
+    return VEHICLE.pack(VEHICLE_MAGIC, VERSION, code, seq & 0xFFFFFFFF, t, *f, *omega)
+
+
+def decode_vehicle(data: bytes) -> VehicleSample:
+    """An ``ATLV`` packet as a sample in FLU (FRD is turned to FLU here)."""
+    frame, seq, v = _header(data, VEHICLE, VEHICLE_MAGIC)
+    if frame not in FRAMES:
+        raise PacketError("malformed", f"frame code {frame}, expected 0 (FLU) or 1 (FRD)")
+    axes = parse_axes(FRAMES[frame])
+    return VehicleSample(t=v[0], f=axes.polar(v[1:4]), omega=axes.axial(v[4:7]), seq=seq)
+
+
+def encode_command(c: Command) -> bytes:
+    return COMMAND.pack(
+        COMMAND_MAGIC, VERSION, c.flags, c.seq & 0xFFFFFFFF, c.t, *c.tau, *c.accel_G
+    )
+
+
+def decode_command(data: bytes) -> Command:
+    flags, seq, v = _header(data, COMMAND, COMMAND_MAGIC)
+    return Command(seq=seq, t=v[0], tau=v[1:4], accel_G=v[4:7], flags=flags)
+
+
+def encode_state(s: StateMessage) -> bytes:
+    return STATE.pack(
+        STATE_MAGIC,
+        VERSION,
+        s.flags,
+        s.seq & 0xFFFFFFFF,
+        s.t,
+        *s.q,
+        *s.omega_B,
+        *s.wheel_speeds,
+        *s.p_G,
+        *s.v_G,
+        *s.a_G,
+    )
+
+
+def decode_state(data: bytes) -> StateMessage:
+    flags, seq, v = _header(data, STATE, STATE_MAGIC)
+    q = v[1:5]
+    n = np.linalg.norm(q)
+    if not 0.5 < n < 1.5:
+        raise PacketError("malformed", f"attitude quaternion of norm {n:.3g}")
+    return StateMessage(
+        seq=seq,
+        t=v[0],
+        q=q / n,
+        omega_B=v[5:8],
+        wheel_speeds=v[8:11],
+        p_G=v[11:14],
+        v_G=v[14:17],
+        a_G=v[17:20],
+        flags=flags,
+    )
+
+
+class JsbsimDecoder:
+    """JSBSim's UDP text stream: the ``<LABELS>`` datagram sets the columns (found as
+    the JSBSim importer finds them: ``a-pilot-[xyz]-ft_sec2`` or ``n-pilot-[xyz]-norm``,
+    ``velocities/[pqr]-rad_sec`` or ``-deg_sec``; body FRD), each later datagram is a
+    sample. Until labels arrive, ``default_labels`` (the order of
+    :data:`atlas_mpc.live.demo.STREAM_PROPERTIES`) is assumed."""
+
+    def __init__(self, default_labels: list[str] | None = None) -> None:
+        self._columns: dict[str, tuple[int, float]] | None = None
+        self._n = 0
+        self._axes = parse_axes("frd")
+        if default_labels:
+            self._set_labels(["Time", *default_labels])
+
+    def _set_labels(self, labels: list[str]) -> None:
+        labels = [x.strip() for x in labels if x.strip()]
+        try:
+            cols, units = jsbsim_columns(labels)
+        except ValueError as exc:
+            raise PacketError("labels", f"<LABELS> without the needed properties: {exc}") from None
+        index = {name: i for i, name in enumerate(labels)}
+        self._columns = {
+            k: (index[name], si_factor(units[k], COLUMN_KINDS[k])) for k, name in cols.items()
+        }
+        self._n = len(labels)
+
+    def decode(self, data: bytes) -> VehicleSample | None:
+        """The sample of a datagram; None for a ``<LABELS>`` datagram."""
+        try:
+            text = data.decode("ascii").strip()
+        except UnicodeDecodeError:
+            raise PacketError("malformed", "not ASCII text") from None
+        if text.startswith("<LABELS>"):
+            self._set_labels(text[len("<LABELS>") :].split(","))
+            return None
+        if self._columns is None:
+            raise PacketError("no_labels", "a value line before any <LABELS>")
+        parts = text.split(",")
+        if len(parts) != self._n:
+            raise PacketError("malformed", f"{len(parts)} values, the labels name {self._n}")
+        try:
+            row = np.array([float(p) for p in parts])
+        except ValueError:
+            raise PacketError("malformed", "a value that is not a number") from None
+        c = self._columns
+        pick = {k: row[i] * s for k, (i, s) in c.items()}
+        if not all(np.isfinite(v) for v in pick.values()):
+            raise PacketError("non_finite", "a non-finite value")
+        f = np.array([pick["fx"], pick["fy"], pick["fz"]])
+        w = np.array([pick["wx"], pick["wy"], pick["wz"]])
+        return VehicleSample(t=pick["t"], f=self._axes.polar(f), omega=self._axes.axial(w))

@@ -1,0 +1,247 @@
+"""The live job: the controller process beside a streaming simulator and a platform,
+with the virtual platform and the JSBSim demo started as child processes on request;
+the run directory written at the end (``cue``'s format plus the live record)."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import subprocess
+import sys
+import tempfile
+import threading
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from atlas_mpc.config import Config
+from atlas_mpc.controllers.base import PlatformState
+from atlas_mpc.errors import AtlasMpcError
+from atlas_mpc.live.link import PlatformLink, UdpEndpoint, VehicleInput, parse_address
+from atlas_mpc.live.loop import NEUTRAL, LiveLog, LiveLoop
+from atlas_mpc.metrics import RunMetrics, run_metrics
+from atlas_mpc.reference import SOURCES, source_for
+from atlas_mpc.simulation import SimulationResult
+
+#: How long a child process gets to report its address [s].
+CHILD_START_TIMEOUT = 30.0
+
+
+@dataclass(frozen=True)
+class LiveRun:
+    """A finished live run."""
+
+    result: SimulationResult
+    metrics: RunMetrics
+    log: LiveLog
+    dropped: dict
+    out_dir: Path | None
+
+
+def parse_input(text: str) -> tuple[str, tuple[str, int]]:
+    """``jsbsim:HOST:PORT`` or ``atlas:HOST:PORT``."""
+    kind, sep, rest = str(text).partition(":")
+    if not sep or kind not in ("jsbsim", "atlas"):
+        raise AtlasMpcError(f"--input {text!r}: expected jsbsim:HOST:PORT or atlas:HOST:PORT")
+    return kind, parse_address(rest, "--input")
+
+
+def live_config(config: Config) -> Config:
+    """The controller's configuration in live mode: a causal preview (``oracle`` needs
+    the future: refused) and a finite time budget."""
+    if config.mpc.preview == "oracle":
+        raise AtlasMpcError(
+            "live mode needs a causal preview: set mpc.preview to hold or decay "
+            f"(available sources: {', '.join(s for s in SOURCES if s != 'oracle')})"
+        )
+    if not np.isfinite(config.solver.time_budget_ms):
+        config = config.replace("solver.time_budget_ms", config.live.time_budget_ms)
+    return config
+
+
+@contextlib.contextmanager
+def child(argv: list[str], what: str) -> Iterator[tuple[subprocess.Popen, str]]:
+    """A child process of this Python running ``argv``; yields it and its first line of
+    output (its address), and ends it (SIGTERM, then SIGKILL) on the way out."""
+    proc = subprocess.Popen(
+        [sys.executable, *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    try:
+        line = _first_line(proc, what)
+        yield proc, line
+    finally:
+        if proc.poll() is None:
+            proc.terminate()
+            try:
+                proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        for stream in (proc.stdout, proc.stderr):
+            if stream is not None:
+                stream.close()
+
+
+def _first_line(proc: subprocess.Popen, what: str) -> str:
+    box: list[str] = []
+    reader = threading.Thread(target=lambda: box.append(proc.stdout.readline()), daemon=True)
+    reader.start()
+    reader.join(CHILD_START_TIMEOUT)
+    if not box or not box[0].strip():
+        err = proc.stderr.read() if proc.poll() is not None else ""
+        raise AtlasMpcError(f"{what} did not start: {err.strip()[-500:] or 'no answer'}")
+    return box[0].strip()
+
+
+def _config_file(config: Config, tmp: str) -> str:
+    path = Path(tmp) / "config.json"
+    path.write_text(json.dumps(config.to_dict(), allow_nan=True))
+    return str(path)
+
+
+def _warm_up(controller) -> None:
+    """One step at rest, so that the first live period does not pay for first calls."""
+    from atlas_mpc.reference import HoldSource
+
+    src = HoldSource()
+    src.push(0.0, NEUTRAL[0:3], NEUTRAL[3:6])
+    controller.reset(PlatformState())
+    controller.step(PlatformState(), src.window(0.0, np.asarray(controller.window_offsets)))
+
+
+def run_live(
+    config: Config,
+    input_spec: str,
+    platform_spec: str = "virtual",
+    *,
+    controller: str = "mpc",
+    duration: float = 60.0,
+    out_dir: str | Path | None = None,
+    force: bool = False,
+    report: bool = True,
+    demo: str | None = None,
+    stop: threading.Event | None = None,
+) -> LiveRun:
+    """Cue a live stream (``input_spec``) on a platform (``HOST:PORT`` or ``virtual``)
+    for ``duration`` seconds, then wash out to neutral and write ``out_dir``.
+
+    ``demo="jsbsim"`` also starts JSBSim flying the demo manoeuvre
+    (:mod:`atlas_mpc.live.demo`) in real time, streaming to the input's port.
+    """
+    from atlas_mpc.jobs import make_controller
+    from atlas_mpc.runs import check_run_dir
+
+    kind, bind = parse_input(input_spec)
+    if out_dir is not None:
+        check_run_dir(out_dir, force=force)
+    if duration <= 0 or not np.isfinite(duration):
+        raise AtlasMpcError(f"--duration must be a positive number of seconds, got {duration!r}")
+    cfg = live_config(config)
+    ctrl = make_controller(controller, cfg)
+    _warm_up(ctrl)
+    vehicle_ep = UdpEndpoint(bind, "--input")
+    platform_ep = UdpEndpoint(("127.0.0.1", 0), "platform link")
+    with tempfile.TemporaryDirectory() as tmp, contextlib.ExitStack() as stack:
+        stack.callback(vehicle_ep.close)
+        stack.callback(platform_ep.close)
+        if platform_spec == "virtual":
+            argv = ["-m", "atlas_mpc.cli", "platform", "--listen", "127.0.0.1:0",
+                    "--config-json", _config_file(cfg, tmp), "--idle-exit", "30"]  # fmt: skip
+            _, line = stack.enter_context(child(argv, "the virtual platform"))
+            peer = parse_address(line.split()[-1], "virtual platform")
+        else:
+            peer = parse_address(platform_spec, "--platform")
+        if demo is not None:
+            host, port = vehicle_ep.address
+            argv = ["-c", "import atlas_mpc.live.demo as d; print('flying', flush=True); "
+                    f"d.fly({host!r}, {port}, {duration + 5.0})"]  # fmt: skip
+            stack.enter_context(child(argv, "the JSBSim demo"))
+        from atlas_mpc.live.demo import STREAM_PROPERTIES
+
+        vehicle = VehicleInput(vehicle_ep, kind, cfg.live.restart_after, STREAM_PROPERTIES)
+        link = PlatformLink(platform_ep, peer)
+        loop = LiveLoop(cfg, ctrl, source_for(cfg), vehicle, link, stop=stop)
+        try:
+            result = loop.run(duration)
+        except TimeoutError:
+            raise AtlasMpcError(f"the platform at {peer[0]}:{peer[1]} did not answer") from None
+    dropped = {
+        **{f"vehicle_{k}": v for k, v in vehicle.dropped.items()},
+        **{f"platform_{k}": v for k, v in link.dropped.items()},
+        "vehicle_lost_seq": vehicle.lost,
+        "simulator_restarts": vehicle.restarts,
+        "command_send_failures": link.send_failures,
+    }
+    metrics = run_metrics(result, cfg)
+    out = _write(out_dir, result, cfg, metrics, loop.log, dropped, input_spec, force, report)
+    return LiveRun(result=result, metrics=metrics, log=loop.log, dropped=dropped, out_dir=out)
+
+
+def _write(out_dir, result, cfg, metrics, log: LiveLog, dropped, input_spec, force, report):
+    if out_dir is None:
+        return None
+    from atlas_mpc.profiles import Profile
+    from atlas_mpc.runs import write_run
+
+    ref = Profile(t=result.t, f_ref=result.f_ref, omega_ref=result.omega_ref,
+                  path=f"live:{input_spec}")  # fmt: skip
+    lat = np.asarray(log.latency_ms) if log.latency_ms else np.zeros(1)
+    live = {
+        "input": input_spec,
+        "input_stream_columns": ["t_recv", "t_sim", "fx", "fy", "fz", "wx", "wy", "wz"],
+        "input_stream": log.input_stream,
+        "latency_ms": {
+            q: float(np.percentile(lat, p)) for q, p in (("p50", 50), ("p99", 99), ("max", 100))
+        },
+        "missed_periods": log.missed_periods,
+        "late_platform_states": log.late_platform_states,
+        "dropped": dropped,
+        "events": log.events,
+        "neutral_after_outage": log.neutral_times,
+        "stop_reason": log.stop_reason,
+        "neutral_weight": log.neutral_weight,
+    }
+    return write_run(out_dir, result, cfg, ref, metrics, {"live": live}, force=force,
+                     report=report, reference=ref)  # fmt: skip
+
+
+def format_live_summary(run: LiveRun) -> str:
+    """The live run's figures, as ``atlas-mpc live`` prints them."""
+    log = run.log
+    p = np.percentile(log.latency_ms, [50, 99, 100]) if log.latency_ms else [np.nan] * 3
+    lines = [
+        f"periods {run.result.t.size}, missed {log.missed_periods}, late platform states "
+        f"{log.late_platform_states}, input-to-command latency p50/p99/max "
+        f"{p[0]:.2f}/{p[1]:.2f}/{p[2]:.2f} ms",
+        f"E {run.metrics.score.E:.4f}, violations {run.metrics.violations}, fallbacks "
+        f"{int(run.result.fallback.sum())}, stop: {log.stop_reason}",
+        "dropped: " + (", ".join(f"{k} {v}" for k, v in run.dropped.items() if v) or "none"),
+        *(f"  {t:9.3f} s  {what}" for t, what in log.events),
+    ]
+    if run.out_dir is not None:
+        lines.append(f"run: {run.out_dir} (report: {Path(run.out_dir) / 'report.html'})")
+    return "\n".join(lines)
+
+
+def platform_main(config: Config, listen: str, idle_exit: float | None) -> int:
+    """``atlas-mpc platform``: serve the virtual platform, print its address first."""
+    from atlas_mpc.live.platform import serve_platform
+
+    bind = parse_address(listen, "--listen")
+    stats = serve_platform(
+        config,
+        bind,
+        idle_exit=idle_exit,
+        on_ready=lambda a: print(f"virtual platform listening on {a[0]}:{a[1]}", flush=True),
+    )
+    ms = np.asarray(stats.step_ms) if stats.step_ms else np.zeros(1)
+    print(
+        f"periods {stats.periods}, braking on its own {stats.watchdog_periods} "
+        f"({stats.watchdog_events} times), plant step p50 {np.median(ms):.3f} ms, "
+        f"max {ms.max():.3f} ms, dropped {stats.dropped or 0}",
+        file=sys.stderr,
+        flush=True,
+    )
+    return 0
