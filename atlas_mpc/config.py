@@ -808,9 +808,9 @@ class LiveParams:
     neutral_position: float = 0.05  # [m] the gantry this close to its centre
     neutral_speed: float = 0.02  # [m/s] and this slow
     neutral_return_rate: float = 0.1  # [rad/s] the return to upright turns this fast at most
-    neutral_return_frequency: float = 0.6  # [rad/s] the gantry's path to its centre
-    neutral_return_speed: float = 0.3  # [m/s] … its speed
-    neutral_return_accel: float = 0.3  # [m/s²] … its acceleration
+    neutral_return_frequency: float = 1.0  # [rad/s] the gantry's path to its centre
+    neutral_return_speed: float = 0.4  # [m/s] … its speed
+    neutral_return_accel: float = 0.4  # [m/s²] … its acceleration
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):

@@ -240,6 +240,14 @@ class SimulationResult:
     def n_steps(self) -> int:
         return self.t.size
 
+    def head(self, n: int) -> SimulationResult:
+        """The first ``n`` rows as a result of their own."""
+        rows = {}
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            rows[f.name] = v[:n] if isinstance(v, np.ndarray | list) else v
+        return SimulationResult(**rows)
+
 
 @contextlib.contextmanager
 def _collection_between_steps(every: int = 50) -> Iterator[Callable[[int], None]]:

@@ -59,6 +59,7 @@ class Pilot:
         self.phi = 0.0  # roll angle flown in this cycle's roll [rad]
         self.phase = "level"
         self.theta_hold, self.t_eased = 0.0, 0.0  # the climb eased back to level
+        self.theta_trim: float | None = None  # the trimmed pitch: level flight
 
     def __call__(self, fdm, t: float) -> None:
         c = t % CYCLE
@@ -68,7 +69,10 @@ class Pilot:
             self.phase, self.phi = "roll", 0.0
         elif self.phase == "level" and PULL_AT <= c < PULL_AT + 0.1:
             self.phase = "pull"
-        target = self.theta_hold * max(0.0, 1.0 - (t - self.t_eased) / EASE_TIME)
+        if self.theta_trim is None:
+            self.theta_trim = theta
+        ease = max(0.0, 1.0 - (t - self.t_eased) / EASE_TIME)
+        target = self.theta_trim + (self.theta_hold - self.theta_trim) * ease
         aileron = self.roll_pd(-phi, -p)
         elevator = self.pitch_pd(target - theta, -q)
         if self.phase == "roll":

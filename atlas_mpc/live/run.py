@@ -123,12 +123,14 @@ def run_live(
     report: bool = True,
     demo: str | None = None,
     stop: threading.Event | None = None,
+    on_listen=None,
 ) -> LiveRun:
     """Cue a live stream (``input_spec``) on a platform (``HOST:PORT`` or ``virtual``)
     for ``duration`` seconds, then wash out to neutral and write ``out_dir``.
 
     ``demo="jsbsim"`` also starts JSBSim flying the demo manoeuvre
-    (:mod:`atlas_mpc.live.demo`) in real time, streaming to the input's port.
+    (:mod:`atlas_mpc.live.demo`) in real time, streaming to the input's port;
+    ``on_listen(address)`` is called once the input listens (port 0 picks a free one).
     """
     from atlas_mpc.jobs import make_controller
     from atlas_mpc.runs import check_run_dir
@@ -159,6 +161,9 @@ def run_live(
                     f"d.fly({host!r}, {port}, {duration + 5.0})"]  # fmt: skip
             stack.enter_context(child(argv, "the JSBSim demo"))
         from atlas_mpc.live.demo import STREAM_PROPERTIES
+
+        if on_listen is not None:
+            on_listen(vehicle_ep.address)
 
         vehicle = VehicleInput(vehicle_ep, kind, cfg.live.restart_after, STREAM_PROPERTIES)
         link = PlatformLink(platform_ep, peer)
