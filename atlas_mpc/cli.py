@@ -162,6 +162,7 @@ def _live_parsers(sub, previews, controllers) -> None:
 
 def _cmd_compare(args: argparse.Namespace) -> int:
     from atlas_mpc.config import load_config
+    from atlas_mpc.executors import ProgressReport
     from atlas_mpc.jobs import compare
 
     out = compare(
@@ -170,12 +171,49 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         frame=args.frame,
         config=load_config(args.config),
         workers=args.workers,
+        scheduler=args.scheduler,
+        dask=args.dask,
         force=args.force,
-        progress=ProgressBar("compare"),
+        progress=ProgressReport("compare"),
         sanity=not args.skip_sanity,
     )
+    metrics = json.loads((Path(out) / "metrics.json").read_text(encoding="utf-8"))
+    ctrls = sorted({c for runs in metrics.values() for c in runs})
+    print("| profile | " + " | ".join(f"E {c}" for c in ctrls) + " |")
+    print("|---|" + "---|" * len(ctrls))
+    for stem, runs in metrics.items():
+        cells = [f"{runs[c]['score']['E']:.3f}" if c in runs else "" for c in ctrls]
+        print(f"| {stem} | " + " | ".join(cells) + " |")
     print(f"wrote {out}/metrics.json, {out}/report.html and one run per profile/controller")
     return 0
+
+
+def _cmd_batch(args: argparse.Namespace) -> int:
+    from atlas_mpc.config import load_config
+    from atlas_mpc.executors import ProgressReport
+    from atlas_mpc.jobs import batch
+
+    config = load_config(args.config)
+    if args.preview is not None:
+        config = config.replace("mpc.preview", args.preview)
+    out = batch(
+        args.profiles,
+        out_dir=args.out,
+        config=config,
+        controller=args.controller,
+        frame=args.frame,
+        workers=args.workers,
+        scheduler=args.scheduler,
+        dask=args.dask,
+        force=args.force,
+        progress=ProgressReport("batch"),
+        sanity=not args.skip_sanity,
+    )
+    text = (Path(out) / "summary.csv").read_text(encoding="utf-8")
+    failed = sum(1 for line in text.splitlines()[1:] if ",failed," in line)
+    print(text, end="")
+    print(f"wrote {out}/summary.csv and one run directory per profile ({failed} failed)")
+    return 1 if failed else 0
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
@@ -340,6 +378,7 @@ def _float_list(text: str) -> tuple[float, ...]:
 def _cmd_omct(args: argparse.Namespace) -> int:
     from atlas_mpc.config import load_config
     from atlas_mpc.controllers import CONTROLLERS
+    from atlas_mpc.executors import ProgressReport
     from atlas_mpc.jobs import omct
     from atlas_mpc.omct import DEFAULT_FREQUENCIES, ROWS, OmctSettings
 
@@ -358,7 +397,9 @@ def _cmd_omct(args: argparse.Namespace) -> int:
         settings,
         args.out,
         force=args.force,
-        progress=ProgressBar("omct"),
+        progress=ProgressReport("omct"),
+        scheduler=args.scheduler,
+        dask=args.dask,
     )
     print(f"wrote {out}/omct.csv, omct.json, omct_*.png and report.html")
     return 0
@@ -414,7 +455,7 @@ def build_parser() -> argparse.ArgumentParser:
         default="hold",
         help="MPC preview (default hold: as in real time)",
     )
-    p.add_argument("--workers", type=_positive_int, default=2, help="parallel processes")
+    _executor_options(p)
     p.add_argument("--keep-runs", action="store_true", help="keep every point's run directory")
     p.add_argument("--out", metavar="DIR", required=True, help="output directory")
     p.add_argument(
@@ -460,7 +501,7 @@ def build_parser() -> argparse.ArgumentParser:
     _frame_option(p)
     p.add_argument("--config", metavar="FILE", help="TOML configuration file")
     p.add_argument("--out", metavar="DIR", required=True, help="output directory")
-    p.add_argument("--workers", type=_positive_int, default=2, help="parallel processes (profiles)")
+    _executor_options(p)
     p.add_argument(
         "--force",
         action="store_true",
@@ -468,6 +509,18 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _sanity_options(p, vehicle=False)
     p.set_defaults(func=_cmd_compare)
+
+    p = sub.add_parser("batch", help="commands for many profiles, one run each, summary.csv")
+    p.add_argument("profiles", nargs="+", help="profile files, directories or bundled names")
+    _frame_option(p)
+    p.add_argument("--config", metavar="FILE", help="TOML configuration file")
+    p.add_argument("--controller", choices=CONTROLLERS, default="mpc")
+    p.add_argument("--preview", choices=PREVIEWS, help="reference preview (default: config)")
+    p.add_argument("--out", metavar="DIR", required=True, help="output directory")
+    _executor_options(p)
+    p.add_argument("--force", action="store_true", help="replace an earlier batch in --out")
+    _sanity_options(p, vehicle=False)
+    p.set_defaults(func=_cmd_batch)
 
     p = sub.add_parser(
         "check", help="check profiles for physical consistency (exit 1 if one fails)"
@@ -525,6 +578,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_cmd_evaluate)
     return parser
+
+
+def _executor_options(p: argparse.ArgumentParser) -> None:
+    """Where the tasks run: local processes, a LocalCluster, or a dask scheduler."""
+    p.add_argument("--workers", type=_positive_int, default=2, help="local processes")
+    p.add_argument("--dask", type=_positive_int, metavar="N",
+                   help="a dask LocalCluster of N worker processes, started here")  # fmt: skip
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="an existing dask.distributed scheduler, tcp://HOST:PORT")  # fmt: skip
 
 
 def _frame_option(p: argparse.ArgumentParser) -> None:

@@ -204,24 +204,6 @@ def replay(run_dir: str | Path) -> tuple[SimulationResult, dict]:
     return replay_commands(cfg, profile, files.commands[:, 1:]), files.trajectory
 
 
-def _compare_one(args: tuple) -> tuple[str, dict]:
-    """Worker: every controller on one profile; writes the runs, returns the results."""
-    path, frame, config, controllers, out_dir, sanity = args
-    stem = Path(path).stem
-    out = {}
-    for c in controllers:
-        run = cue(
-            path,
-            frame=frame,
-            config=config,
-            controller=c,
-            out_dir=Path(out_dir) / stem / c,
-            sanity=sanity,
-        )
-        out[c] = (run.result, run.metrics)
-    return stem, out
-
-
 def is_comparison_dir(d: Path) -> bool:
     """``d`` holds an earlier ``compare`` output and nothing else: ``metrics.json``,
     ``report.html`` and ``<profile>/<controller>/`` run directories."""
@@ -245,19 +227,58 @@ def is_comparison_dir(d: Path) -> bool:
     return True
 
 
-def _worker_init() -> None:
-    """In every ``compare`` worker: die with the parent (Linux), leave Ctrl-C to it."""
-    import signal
+def _cue_task(task: tuple):
+    """Task: one controller on one profile; its run directory's files and
+    ``(result, metrics, wall time [s])``."""
+    import time
 
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    try:
-        import ctypes
+    from atlas_mpc.executors import TaskOutput, directory_bytes
 
-        libc = ctypes.CDLL(None, use_errno=True)
-        PR_SET_PDEATHSIG = 1
-        libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
-    except (OSError, AttributeError):  # not Linux: the parent terminates its workers
-        pass
+    path, frame, config, controller, sanity = task
+    t0 = time.perf_counter()
+
+    def write(d: Path):
+        with warnings.catch_warnings():  # the parent warned when it checked the inputs
+            warnings.simplefilter("ignore")
+            run = cue(path, frame=frame, config=config, controller=controller, out_dir=d,
+                      sanity=sanity)  # fmt: skip
+        return run.result, run.metrics, time.perf_counter() - t0
+
+    value, files = directory_bytes(write)
+    return TaskOutput(value=value, files=files)
+
+
+def _file_sha256(path: str | Path) -> str:
+    import hashlib
+
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def _inputs(profiles, frame, config, sanity) -> dict[str, str]:
+    """Every profile checked before any work starts: ``{stem: path}``; two profiles of
+    one name are refused (their runs would overwrite each other)."""
+    from atlas_mpc.profiles import resolve_profile
+
+    stems: dict[str, str] = {}
+    for p in (resolve_profile(p) for p in profiles):
+        load_reference(p, frame, config, sanity=sanity)
+        stem = Path(p).stem
+        if stem in stems and stems[stem] != str(p):
+            raise AtlasMpcError(
+                f"two profiles share the name {stem!r} ({stems[stem]}, {p}); their runs "
+                "would overwrite each other"
+            )
+        stems[stem] = str(p)
+    return stems
+
+
+def _signature(job: str, config: Config, stems: dict[str, str], **options) -> dict:
+    """What a resumed job must share with the interrupted one."""
+    from atlas_mpc import __version__
+
+    inputs = {stem: _file_sha256(p) for stem, p in stems.items()}
+    return {"job": job, "version": __version__, "config": config.to_dict(), "inputs": inputs,
+            "options": options}  # fmt: skip
 
 
 def compare(
@@ -268,97 +289,165 @@ def compare(
     config: Config | None = None,
     controllers: tuple[str, ...] = CONTROLLERS,
     workers: int = 2,
+    scheduler: str | None = None,
+    dask: int | None = None,
     force: bool = False,
-    progress: Callable[[int, int], None] | None = None,
+    progress=None,
     sanity: bool = True,
 ) -> Path:
-    """Run every controller on every profile (profiles in parallel processes), then write
-    ``metrics.json`` and the self-contained ``report.html`` into ``out_dir``.
+    """Run every controller on every profile as tasks (:mod:`atlas_mpc.executors`:
+    ``workers`` local processes, ``dask`` LocalCluster workers or the cluster at
+    ``scheduler``), then write the runs, ``metrics.json`` and ``report.html`` into
+    ``out_dir``.
 
-    Every input is validated and ``out_dir`` checked before any work starts; the whole
-    output is assembled in a hidden sibling and appears only when complete. An
-    interruption (Ctrl-C, SIGTERM) stops the workers and leaves nothing behind.
-
-    Profiles are files, bundled names or JSBSim logs; each file is read in its own
-    ``# frame:`` (``frame`` None), so profiles of different frames mix in one call.
+    Every input is validated and ``out_dir`` checked before any work starts. Finished
+    runs are kept beside it as they finish (``.<out>.resume/``): an interrupted call
+    rerun as it was computes only what is missing. The output is assembled aside and
+    appears only when complete. Profiles are files, bundled names or JSBSim logs; each
+    file is read in its own ``# frame:`` (``frame`` None).
     """
-    from atlas_mpc.outputs import dumps_json, staged_dir
-    from atlas_mpc.profiles import resolve_profile
+    from atlas_mpc.executors import ResumeStore, TaskFailure, executor, run_tasks, write_files
+    from atlas_mpc.outputs import check_output_dir, dumps_json, staged_dir
     from atlas_mpc.report.html import build_report
 
     config = config or Config()
     if not profiles:
         raise AtlasMpcError("compare needs at least one profile")
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise AtlasMpcError(f"workers must be a positive integer (got {workers!r})")
     check_controllers(controllers)
-    stems: dict[str, str] = {}
-    profiles = [resolve_profile(p) for p in profiles]
-    for p in profiles:  # validate every input before any work starts
-        load_reference(p, frame, config, sanity=sanity)
-        stem = Path(p).stem
-        if stem in stems and stems[stem] != str(p):
-            raise AtlasMpcError(
-                f"two profiles share the name {stem!r} ({stems[stem]}, {p}); their runs "
-                "would overwrite each other"
-            )
-        stems[stem] = str(p)
-    profiles = list(dict.fromkeys(str(p) for p in profiles))
+    stems = _inputs(profiles, frame, config, sanity)
+    check_output_dir(out_dir, force=force, is_previous=is_comparison_dir, kind="comparison")
+    sig = _signature("compare", config, stems, controllers=list(controllers), frame=frame,
+                     sanity=sanity)  # fmt: skip
+    store = ResumeStore(out_dir, sig)
+    tasks = {f"{stem}/{c}": (p, frame, config, c, sanity) for stem, p in stems.items()
+             for c in controllers}  # fmt: skip
+    with executor(workers, scheduler, dask) as ex:
+        done = run_tasks(_cue_task, tasks, ex, store, progress)
+    failed = {k: v.error for k, v in done.items() if isinstance(v, TaskFailure)}
+    if failed:
+        k = sorted(failed)[0]
+        raise AtlasMpcError(f"compare: {len(failed)} run(s) failed, first {k}: {failed[k]} "
+                            f"(the finished runs are kept in {store.dir})")  # fmt: skip
+    results: dict[str, dict] = {}
     with staged_dir(out_dir, force=force, is_previous=is_comparison_dir, kind="comparison") as tmp:
-        tasks = [(p, frame, config, controllers, str(tmp), sanity) for p in profiles]
-        results = dict(_run_tasks(_compare_one, tasks, workers, progress))
+        for key in tasks:
+            stem, c = key.split("/")
+            write_files(tmp / stem / c, done[key].files)
+            results.setdefault(stem, {})[c] = done[key].value[:2]
         metrics = {
             stem: {c: m.to_dict() for c, (_, m) in res.items()} for stem, res in results.items()
         }
         (tmp / "metrics.json").write_text(dumps_json(metrics), encoding="utf-8")
         (tmp / "report.html").write_text(build_report(results, config), encoding="utf-8")
+    store.discard()
     return Path(out_dir)
 
 
-def _run_tasks(fn, tasks: list, workers: int, progress=None, order=None) -> list:
-    """``fn(task)`` for every task, in spawned worker processes when ``workers > 1``
-    (submitted in ``order``, e.g. slowest first), results in task order. An interruption
-    (Ctrl-C, SIGTERM) stops the workers at once; they also die with this process."""
-    import concurrent.futures as cf
-    import multiprocessing as mp
-
-    order = range(len(tasks)) if order is None else order
-    out: dict[int, object] = {}
-
-    def finished(i: int, value: object) -> None:
-        out[i] = value
-        if progress:
-            progress(len(out), len(tasks))
-
-    if workers > 1 and len(tasks) > 1:
-        ex = cf.ProcessPoolExecutor(
-            max_workers=min(workers, len(tasks)),
-            mp_context=mp.get_context("spawn"),
-            initializer=_worker_init,
-        )
-        try:
-            futures = {ex.submit(fn, tasks[i]): i for i in order}
-            for fut in cf.as_completed(futures):
-                finished(futures[fut], fut.result())
-        except BaseException:
-            _stop_pool(ex)
-            raise
-        ex.shutdown(wait=True)
-    else:
-        for i in order:
-            finished(i, fn(tasks[i]))
-    return [out[i] for i in range(len(tasks))]
+#: ``summary.csv`` columns of ``batch``.
+BATCH_COLUMNS = (
+    "profile", "status", "E", "violations", "peak_skid_utilisation", "peak_torque",
+    "peak_workspace_utilisation", "peak_gantry_velocity_utilisation", "fallbacks",
+    "wall_time_s", "error",
+)  # fmt: skip
 
 
-def _stop_pool(ex) -> None:
-    """Cancel pending work and terminate the pool's processes at once."""
-    procs = list(getattr(ex, "_processes", {}).values())
-    ex.shutdown(wait=False, cancel_futures=True)
-    for proc in procs:
-        if proc.is_alive():
-            proc.terminate()
-    for proc in procs:
-        proc.join(timeout=5)
+def is_batch_dir(d: Path) -> bool:
+    """``d`` holds an earlier ``batch`` output and nothing else."""
+    from atlas_mpc.runs import is_run_dir
+
+    try:
+        entries = list(d.iterdir())
+    except OSError:
+        return False
+    if "summary.csv" not in {e.name for e in entries}:
+        return False
+    return all(e.name == "summary.csv" or (e.is_dir() and not e.is_symlink() and is_run_dir(e))
+               for e in entries)  # fmt: skip
+
+
+def _summary_row(stem: str, res) -> list:
+    from atlas_mpc.executors import TaskFailure
+
+    if isinstance(res, TaskFailure):
+        return [stem, "failed", "", "", "", "", "", "", "", "", res.error]
+    result, m, wall = res.value
+    d = m.to_dict()
+    peak = {k: d.get(k, "") for k in ("peak_skid_utilisation", "peak_torque",
+                                      "peak_workspace_utilisation",
+                                      "peak_gantry_velocity_utilisation")}  # fmt: skip
+    return [stem, "ok", repr(m.score.E), m.violations, *peak.values(),
+            int(result.fallback.sum()), f"{wall:.3f}", ""]  # fmt: skip
+
+
+def batch(
+    profiles: list[str | Path],
+    *,
+    out_dir: str | Path,
+    config: Config | None = None,
+    controller: str = "mpc",
+    frame: Frame | str | None = None,
+    workers: int = 2,
+    scheduler: str | None = None,
+    dask: int | None = None,
+    force: bool = False,
+    progress=None,
+    sanity: bool = True,
+) -> Path:
+    """Commands for many profiles with one configuration: ``out_dir/<profile>/`` run
+    directories and ``summary.csv`` (:data:`BATCH_COLUMNS`). Profiles are files,
+    directories (their ``*.csv``) or bundled names; a profile that fails is recorded in
+    the summary with its error and never stops the others. Resumable and on any
+    executor as :func:`compare`."""
+    import csv
+    import io
+
+    from atlas_mpc.executors import ResumeStore, TaskFailure, executor, run_tasks, write_files
+    from atlas_mpc.outputs import check_output_dir, staged_dir
+    from atlas_mpc.profiles import resolve_profile
+
+    config = config or Config()
+    check_controllers([controller])
+    paths = _expand(profiles)
+    stems = {}
+    for p in paths:
+        path = resolve_profile(p)
+        stem = Path(path).stem
+        if stem in stems and stems[stem] != str(path):
+            raise AtlasMpcError(f"two profiles share the name {stem!r} ({stems[stem]}, {path})")
+        stems[stem] = str(path)
+    check_output_dir(out_dir, force=force, is_previous=is_batch_dir, kind="batch")
+    store = ResumeStore(out_dir, _signature("batch", config, stems, controller=controller,
+                                            frame=frame, sanity=sanity))  # fmt: skip
+    tasks = {stem: (p, frame, config, controller, sanity) for stem, p in stems.items()}
+    with executor(workers, scheduler, dask) as ex:
+        done = run_tasks(_cue_task, tasks, ex, store, progress)
+    with staged_dir(out_dir, force=force, is_previous=is_batch_dir, kind="batch") as tmp:
+        buf = io.StringIO()
+        w = csv.writer(buf)
+        w.writerow(BATCH_COLUMNS)
+        for stem in tasks:
+            if not isinstance(done[stem], TaskFailure):
+                write_files(tmp / stem, done[stem].files)
+            w.writerow(_summary_row(stem, done[stem]))
+        (tmp / "summary.csv").write_text(buf.getvalue(), encoding="utf-8")
+    store.discard()
+    return Path(out_dir)
+
+
+def _expand(profiles: list[str | Path]) -> list[str]:
+    """Files and bundled names as given; a directory as its ``*.csv`` files."""
+    out = []
+    for p in profiles:
+        if Path(p).is_dir():
+            found = sorted(str(f) for f in Path(p).glob("*.csv"))
+            if not found:
+                raise AtlasMpcError(f"{p}: a directory without *.csv profiles")
+            out += found
+        else:
+            out.append(str(p))
+    if not out:
+        raise AtlasMpcError("batch needs at least one profile")
+    return out
 
 
 def omct_point(
@@ -381,8 +470,15 @@ def omct_point(
     return measure_point(result, metrics, prof, controller, row, omega)
 
 
-def _omct_task(args: tuple):
-    return omct_point(*args)
+def _omct_task(task: tuple):
+    """Task: one OMCT point; the point and (``keep``) its run directory's files."""
+    from atlas_mpc.executors import TaskOutput, directory_bytes
+
+    cfg, controller, row, omega, keep = task
+    value, files = directory_bytes(
+        lambda d: omct_point(cfg, controller, row, omega, d if keep else None)
+    )
+    return TaskOutput(value=value, files=files)
 
 
 def is_omct_dir(d: Path) -> bool:
@@ -400,15 +496,20 @@ def omct(
     out_dir: str | Path,
     *,
     force: bool = False,
-    progress: Callable[[int, int], None] | None = None,
+    progress=None,
+    scheduler: str | None = None,
+    dask: int | None = None,
 ) -> Path:
     """The objective motion cueing test: every point of ``settings``
-    (:class:`atlas_mpc.omct.OmctSettings`) in parallel processes. Writes ``omct.csv``,
+    (:class:`atlas_mpc.omct.OmctSettings`) as tasks (``settings.workers`` local
+    processes, ``dask`` LocalCluster workers or the cluster at ``scheduler``; finished
+    points kept for a resume as in :func:`compare`). Writes ``omct.csv``,
     ``omct.json``, one Bode figure per row group (``omct_<group>.png``) and
     ``report.html`` into ``out_dir`` (assembled aside and published when complete), and
     with ``settings.keep_runs`` each point's run at ``runs/<controller>/<row>/<omega>/``.
     Every controller runs as in real time (``settings.preview``, default ``hold``)."""
     from atlas_mpc import __version__
+    from atlas_mpc.executors import ResumeStore, TaskFailure, executor, run_tasks, write_files
     from atlas_mpc.omct import (
         AMPLITUDES,
         MEASURE_MIN_S,
@@ -421,24 +522,34 @@ def omct(
         omct_profile,
         write_table,
     )
-    from atlas_mpc.outputs import dumps_json, staged_dir
+    from atlas_mpc.outputs import check_output_dir, dumps_json, staged_dir
     from atlas_mpc.report.omct import bode_figure, omct_report
 
     cfg = dataclasses.replace(config, mpc=dataclasses.replace(config.mpc, preview=settings.preview))
     for w in settings.frequencies:  # a too-fast frequency is refused before any work
         omct_profile(settings.rows[0], w, cfg.mpc.control_period)
+    check_output_dir(out_dir, force=force, is_previous=is_omct_dir, kind="OMCT result")
+    points = [(c, r, float(w)) for c in settings.controllers for r in settings.rows
+              for w in settings.frequencies]  # fmt: skip
+    # the slowest points (lowest frequencies, the MPC) first, for a steady pool
+    points.sort(key=lambda p: (p[0] != "mpc", p[2]))
+    tasks = {f"{c}/{r}/{w:.4g}": (cfg, c, r, w, settings.keep_runs) for c, r, w in points}
+    sig = {"job": "omct", "version": __version__, "config": cfg.to_dict(),
+           "points": list(tasks), "keep_runs": settings.keep_runs}  # fmt: skip
+    store = ResumeStore(out_dir, sig)
+    with executor(settings.workers, scheduler, dask) as ex:
+        done = run_tasks(_omct_task, tasks, ex, store, progress)
+    failed = {k: v.error for k, v in done.items() if isinstance(v, TaskFailure)}
+    if failed:
+        k = sorted(failed)[0]
+        raise AtlasMpcError(f"omct: {len(failed)} point(s) failed, first {k}: {failed[k]}")
+    key_order = [f"{c}/{r}/{w:.4g}" for c in settings.controllers for r in settings.rows
+                 for w in settings.frequencies]  # fmt: skip
+    pts = [done[k].value for k in key_order]
     with staged_dir(out_dir, force=force, is_previous=is_omct_dir, kind="OMCT result") as tmp:
-        tasks = []
-        for c in settings.controllers:
-            for r in settings.rows:
-                for w in settings.frequencies:
-                    run_dir = tmp / "runs" / c / r / f"{w:.4g}" if settings.keep_runs else None
-                    if run_dir is not None:
-                        run_dir.parent.mkdir(parents=True, exist_ok=True)
-                    tasks.append((cfg, c, r, float(w), run_dir))
-        # the slowest points (lowest frequencies, the MPC) first, for a steady pool
-        order = sorted(range(len(tasks)), key=lambda i: (tasks[i][1] != "mpc", tasks[i][3]))
-        pts = _run_tasks(_omct_task, tasks, settings.workers, progress, order)
+        if settings.keep_runs:
+            for k in key_order:
+                write_files(tmp / "runs" / k, done[k].files)
         write_table(tmp / "omct.csv", pts)
         meta = {
             "atlas_mpc_version": __version__,
@@ -470,4 +581,5 @@ def omct(
                 FigureCanvasAgg(fig)
                 fig.savefig(tmp / f"omct_{group}.png", dpi=90)
         (tmp / "report.html").write_text(omct_report(pts, meta), encoding="utf-8")
+    store.discard()
     return Path(out_dir)

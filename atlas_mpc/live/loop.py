@@ -49,7 +49,7 @@ from atlas_mpc.live.packets import (
 from atlas_mpc.live.signals import stop_on_signals
 from atlas_mpc.reference import ReferenceSource
 from atlas_mpc.rotations import quat_to_rotation
-from atlas_mpc.simulation import Plant, RunRecorder, SimulationResult
+from atlas_mpc.simulation import Plant, RunRecorder, SimulationResult, _collection_between_steps
 
 #: The neutral reference: upright at rest, [f (m/s²), ω (rad/s)] FLU.
 NEUTRAL = np.array([0.0, 0.0, GRAVITY, 0.0, 0.0, 0.0])
@@ -75,6 +75,7 @@ class LiveLog:
 
     input_stream: list = field(default_factory=list)  # [t_recv, t_sim, f×3, ω×3]
     latency_ms: list = field(default_factory=list)  # newest sample's receipt → command
+    period_ms: list = field(default_factory=list)  # the period's start → its command sent
     missed_periods: int = 0
     late_platform_states: int = 0
     events: list = field(default_factory=list)  # [t, what]
@@ -162,7 +163,10 @@ class LiveLoop:
             self.source.reset()
             self.controller.reset(st)
             self._last = None
-            self._loop(st, duration)
+            # the garbage collector runs after a period's command is out, never inside a
+            # step (a collection there is milliseconds of jitter)
+            with _collection_between_steps() as collect:
+                self._loop(st, duration, collect)
         n = len(self.refs)
         u = np.array(self.refs).reshape(n, 6)
         return self.rec.result(
@@ -247,7 +251,7 @@ class LiveLoop:
         log.event(t, f"stop: {log.stop_reason}")
         return True
 
-    def _loop(self, st: PlatformState, duration: float) -> None:
+    def _loop(self, st: PlatformState, duration: float, collect) -> None:
         dt, log, m = self.dt, self.log, _Mode()
         t0 = tick = time.monotonic()
         k = 0
@@ -265,11 +269,14 @@ class LiveLoop:
             u = self._reference(m.w)
             cs, flags = self._decide(m, st, u, t)
             self._send(k + 1, t, cs, flags)
+            sent = time.monotonic()
+            log.period_ms.append(1e3 * (sent - now))
             if fresh:
-                log.latency_ms.append(1e3 * (time.monotonic() - self._last.t_recv))
+                log.latency_ms.append(1e3 * (sent - self._last.t_recv))
             self.rec.record(self.model, st, cs.tau, cs.accel_G, cs)
             self.refs.append(u)
             log.neutral_weight.append(m.w)
+            collect(k)
             k += 1
             tick += dt
             if self._finished(m, st, t):

@@ -193,12 +193,16 @@ def _write(out_dir, result, cfg, metrics, log: LiveLog, dropped, input_spec, for
     ref = Profile(t=result.t, f_ref=result.f_ref, omega_ref=result.omega_ref,
                   path=f"live:{input_spec}")  # fmt: skip
     lat = np.asarray(log.latency_ms) if log.latency_ms else np.zeros(1)
+    per = np.asarray(log.period_ms) if log.period_ms else np.zeros(1)
     live = {
         "input": input_spec,
         "input_stream_columns": ["t_recv", "t_sim", "fx", "fy", "fz", "wx", "wy", "wz"],
         "input_stream": log.input_stream,
         "latency_ms": {
             q: float(np.percentile(lat, p)) for q, p in (("p50", 50), ("p99", 99), ("max", 100))
+        },
+        "period_to_command_ms": {
+            q: float(np.percentile(per, p)) for q, p in (("p50", 50), ("p99", 99), ("max", 100))
         },
         "missed_periods": log.missed_periods,
         "late_platform_states": log.late_platform_states,
@@ -216,10 +220,12 @@ def format_live_summary(run: LiveRun) -> str:
     """The live run's figures, as ``atlas-mpc live`` prints them."""
     log = run.log
     p = np.percentile(log.latency_ms, [50, 99, 100]) if log.latency_ms else [np.nan] * 3
+    s = np.percentile(log.period_ms, [50, 99, 100]) if log.period_ms else [np.nan] * 3
     lines = [
         f"periods {run.result.t.size}, missed {log.missed_periods}, late platform states "
         f"{log.late_platform_states}, input-to-command latency p50/p99/max "
-        f"{p[0]:.2f}/{p[1]:.2f}/{p[2]:.2f} ms",
+        f"{p[0]:.2f}/{p[1]:.2f}/{p[2]:.2f} ms (period start to command "
+        f"{s[0]:.2f}/{s[1]:.2f}/{s[2]:.2f} ms)",
         f"E {run.metrics.score.E:.4f}, violations {run.metrics.violations}, fallbacks "
         f"{int(run.result.fallback.sum())}, stop: {log.stop_reason}",
         "dropped: " + (", ".join(f"{k} {v}" for k, v in run.dropped.items() if v) or "none"),

@@ -1,0 +1,371 @@
+"""One task layer for the batch jobs (``compare``, ``omct``, ``batch``): local processes
+or a dask.distributed cluster, with resume and progress that works in logs.
+
+* An **executor** runs ``fn(task)`` for every task and hands back each result as it
+  finishes: :class:`LocalExecutor` (spawned processes, or this process for one worker)
+  or :class:`DaskExecutor` (an existing scheduler, or a ``LocalCluster`` of N workers
+  started and stopped with it). A task is a plain picklable value and its result comes
+  back to this process, so no shared file system is needed; results are the same
+  whichever executor runs them (the computation is deterministic).
+* A **resume store** (:class:`ResumeStore`) keeps every finished task's result beside
+  the output (``.<out>.resume/``) with a signature of the configuration, the code
+  version and the inputs; rerunning the same command computes only what is missing, a
+  changed configuration is refused naming what differs, and the store is removed once
+  the output is published.
+* **Progress** (:class:`ProgressReport`): a bar on a terminal, a line every
+  :data:`LOG_EVERY_S` seconds otherwise (done/total, failures, ETA).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import os
+import pickle
+import shutil
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+from atlas_mpc.errors import AtlasMpcError
+
+#: Seconds between progress lines when the output is not a terminal.
+LOG_EVERY_S = 10.0
+#: Times the dask scheduler retries a task whose worker died.
+DASK_RETRIES = 2
+#: How long a scheduler gets to answer [s].
+CONNECT_TIMEOUT_S = 10.0
+
+
+@dataclass(frozen=True)
+class TaskFailure:
+    """A task that raised: its error, as text (the others go on)."""
+
+    error: str
+
+
+@dataclass(frozen=True)
+class TaskOutput:
+    """What a task hands back: ``files`` (relative path → bytes, e.g. a run directory)
+    and ``value`` (anything picklable the job assembles its output from)."""
+
+    value: Any
+    files: Mapping[str, bytes]
+
+
+def directory_bytes(write: Callable[[Path], Any]) -> tuple[Any, dict[str, bytes]]:
+    """``write(d)`` into a fresh temporary directory ``d``; its return value and the
+    files it wrote (relative path → bytes). The directory is removed."""
+    tmp = Path(tempfile.mkdtemp(prefix="atlas-task-"))
+    try:
+        value = write(tmp / "out")
+        root = tmp / "out"
+        files = {}
+        if root.exists():
+            for p in sorted(root.rglob("*")):
+                if p.is_file():
+                    files[str(p.relative_to(root))] = p.read_bytes()
+        return value, files
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _guarded(fn: Callable, task: Any) -> TaskOutput | TaskFailure:
+    """``fn(task)``, or the error it raised as a :class:`TaskFailure`."""
+    try:
+        return fn(task)
+    except Exception as exc:  # recorded by the job, never lost
+        message = str(exc) or type(exc).__name__
+        return TaskFailure(f"{type(exc).__name__}: {message}"[:2000])
+
+
+class Executor(Protocol):
+    """Runs tasks; yields ``(key, result)`` as each finishes."""
+
+    name: str
+
+    def run(self, fn: Callable, tasks: Mapping[str, Any]) -> Iterator[tuple[str, Any]]: ...
+
+
+def _worker_init() -> None:
+    """In every local worker: die with the parent (Linux), leave Ctrl-C to it."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        PR_SET_PDEATHSIG = 1
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    except (OSError, AttributeError):  # not Linux: the parent terminates its workers
+        pass
+
+
+def _stop_pool(ex) -> None:
+    """Cancel pending work and terminate the pool's processes at once."""
+    procs = list(getattr(ex, "_processes", {}).values())
+    ex.shutdown(wait=False, cancel_futures=True)
+    for proc in procs:
+        if proc.is_alive():
+            proc.terminate()
+    for proc in procs:
+        proc.join(timeout=5)
+
+
+@dataclass
+class LocalExecutor:
+    """``workers`` spawned processes (this process when 1). An interruption stops the
+    workers at once; they also die with this process."""
+
+    workers: int = 2
+    name: str = "local"
+
+    def __post_init__(self) -> None:
+        if isinstance(self.workers, bool) or not isinstance(self.workers, int) or self.workers < 1:
+            raise AtlasMpcError(f"workers must be a positive integer (got {self.workers!r})")
+
+    def run(self, fn: Callable, tasks: Mapping[str, Any]) -> Iterator[tuple[str, Any]]:
+        import concurrent.futures as cf
+        import multiprocessing as mp
+
+        if self.workers == 1 or len(tasks) <= 1:
+            for key, task in tasks.items():
+                yield key, _guarded(fn, task)
+            return
+        ex = cf.ProcessPoolExecutor(
+            max_workers=min(self.workers, len(tasks)),
+            mp_context=mp.get_context("spawn"),
+            initializer=_worker_init,
+        )
+        try:
+            futures = {ex.submit(_guarded, fn, task): key for key, task in tasks.items()}
+            for fut in cf.as_completed(futures):
+                yield futures[fut], fut.result()
+        except BaseException:
+            _stop_pool(ex)
+            raise
+        ex.shutdown(wait=True)
+
+
+class DaskExecutor:
+    """Tasks on dask.distributed: ``scheduler`` (``tcp://HOST:PORT``) of an existing
+    cluster, or ``n_workers`` processes of a ``LocalCluster`` started here (one thread
+    each) and stopped by :meth:`close`. A worker that dies mid-task has its task retried
+    (:data:`DASK_RETRIES`)."""
+
+    name = "dask"
+
+    def __init__(self, scheduler: str | None = None, n_workers: int | None = None) -> None:
+        try:
+            from distributed import Client, LocalCluster
+        except ImportError as exc:  # pragma: no cover - in the dev and tuning extras
+            raise ImportError("--dask/--scheduler need dask.distributed: "
+                              "pip install -e '.[tuning]'") from exc  # fmt: skip
+        self.cluster = None
+        if scheduler is None:
+            n = n_workers or 2
+            self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                        dashboard_address=None)  # fmt: skip
+            self.client = Client(self.cluster)
+        else:
+            try:
+                self.client = Client(scheduler, timeout=CONNECT_TIMEOUT_S)
+            except (OSError, TimeoutError) as exc:
+                raise AtlasMpcError(f"cannot reach the dask scheduler {scheduler}: {exc}") from None
+
+    def run(self, fn: Callable, tasks: Mapping[str, Any]) -> Iterator[tuple[str, Any]]:
+        from distributed import as_completed
+
+        futures = {}
+        for key, task in tasks.items():
+            token = hashlib.sha1(pickle.dumps((fn.__name__, key))).hexdigest()[:16]
+            fut = self.client.submit(_guarded, fn, task, key=f"atlas-{token}", pure=False,
+                                     retries=DASK_RETRIES)  # fmt: skip
+            futures[fut] = key
+        try:
+            for fut in as_completed(list(futures)):
+                yield futures[fut], fut.result()
+        except BaseException:
+            self.client.cancel(list(futures))
+            raise
+
+    def close(self) -> None:
+        self.client.close()
+        if self.cluster is not None:
+            self.cluster.close()
+
+
+@contextlib.contextmanager
+def executor(workers: int = 2, scheduler: str | None = None, dask: int | None = None):
+    """The executor the options name: ``scheduler`` (an existing dask cluster), ``dask``
+    (a LocalCluster of that many workers) or ``workers`` local processes."""
+    if scheduler is not None and dask is not None:
+        raise AtlasMpcError("give --scheduler or --dask, not both")
+    if scheduler is None and dask is None:
+        yield LocalExecutor(workers)
+        return
+    if dask is not None and (isinstance(dask, bool) or not isinstance(dask, int) or dask < 1):
+        raise AtlasMpcError(f"--dask must be a positive number of workers (got {dask!r})")
+    ex = DaskExecutor(scheduler, dask)
+    try:
+        yield ex
+    finally:
+        ex.close()
+
+
+def _flat(d: Any, prefix: str = "") -> dict[str, Any]:
+    if isinstance(d, Mapping):
+        out = {}
+        for k, v in d.items():
+            out.update(_flat(v, f"{prefix}{k}."))
+        return out
+    return {prefix.rstrip("."): d}
+
+
+class ResumeStore:
+    """Finished tasks of one job kept beside its output ``out_dir`` (module docstring).
+
+    ``signature`` (plain data: configuration, version, inputs, options) must equal the
+    stored one; otherwise :class:`AtlasMpcError` names the keys that differ.
+    """
+
+    def __init__(self, out_dir: str | Path, signature: Mapping[str, Any]) -> None:
+        out = Path(out_dir)
+        self.dir = out.parent / f".{out.name}.resume"
+        self.signature = json.loads(json.dumps(signature, default=str))
+        sig_file = self.dir / "signature.json"
+        if sig_file.exists():
+            stored = json.loads(sig_file.read_text(encoding="utf-8"))
+            if stored != self.signature:
+                a, b = _flat(stored), _flat(self.signature)
+                diff = sorted(k for k in a.keys() | b.keys() if a.get(k) != b.get(k))
+                shown = ", ".join(f"{k}: {a.get(k)!r} → {b.get(k)!r}" for k in diff[:5])
+                raise AtlasMpcError(
+                    f"{out}: an interrupted run with other settings is kept in {self.dir} "
+                    f"({shown}{' …' if len(diff) > 5 else ''}); rerun it as it was to "
+                    "finish it, or delete that directory to start again"
+                )
+        else:
+            self.dir.mkdir(parents=True, exist_ok=True)
+            _atomic_write(sig_file, json.dumps(self.signature, indent=1).encode())
+
+    def _path(self, key: str) -> Path:
+        return self.dir / (hashlib.sha1(key.encode()).hexdigest() + ".pkl")
+
+    def done(self) -> set[str]:
+        """Keys of the tasks already finished."""
+        out = set()
+        for p in self.dir.glob("*.pkl"):
+            try:
+                out.add(pickle.loads(p.read_bytes())[0])
+            except (OSError, pickle.UnpicklingError, EOFError, IndexError):
+                p.unlink(missing_ok=True)  # a torn write: computed again
+        return out
+
+    def load(self, key: str) -> Any:
+        return pickle.loads(self._path(key).read_bytes())[1]
+
+    def save(self, key: str, result: Any) -> None:
+        _atomic_write(self._path(key), pickle.dumps((key, result)))
+
+    def discard(self) -> None:
+        shutil.rmtree(self.dir, ignore_errors=True)
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+class ProgressReport:
+    """Progress of ``total`` tasks: a bar on a terminal, else a line every
+    :data:`LOG_EVERY_S` seconds and at the end (done/total, failures, ETA)."""
+
+    def __init__(self, label: str, total: int = 0, stream=None, every: float = LOG_EVERY_S) -> None:
+        self.label, self.total = label, total
+        self.stream = stream or sys.stderr
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.every = every
+        self.t0 = self._last = time.monotonic()
+        self.done = self.failed = self.resumed = 0
+
+    def start(self, total: int) -> None:
+        """The number of tasks (known once the job has made them)."""
+        self.total = total
+        self.t0 = self._last = time.monotonic()
+
+    def __call__(self, failed: bool = False, resumed: bool = False) -> None:
+        self.done += 1
+        self.failed += int(failed)
+        self.resumed += int(resumed)
+        now = time.monotonic()
+        if self.tty:
+            n = round(30 * self.done / max(1, self.total))
+            self.stream.write(f"\r{self.label} [{'#' * n}{'.' * (30 - n)}] {self._text(now)}")
+            if self.done >= self.total:
+                self.stream.write("\n")
+        elif now - self._last >= self.every or self.done >= self.total:
+            self._last = now
+            self.stream.write(f"{self.label}: {self._text(now)}\n")
+        self.stream.flush()
+
+    def _text(self, now: float) -> str:
+        fresh = self.done - self.resumed
+        left = self.total - self.done
+        eta = (now - self.t0) / fresh * left if fresh and left else 0.0
+        extra = f", {self.resumed} resumed" if self.resumed else ""
+        return (f"{self.done}/{self.total} done, {self.failed} failed{extra}, "
+                f"ETA {eta:.0f} s")  # fmt: skip
+
+
+def run_tasks(
+    fn: Callable,
+    tasks: Mapping[str, Any],
+    ex: Executor,
+    store: ResumeStore | None = None,
+    progress: Callable[..., None] | None = None,
+) -> dict[str, Any]:
+    """Every task's result (a :class:`TaskOutput` or :class:`TaskFailure`) by key; with
+    ``store``, finished ones are read back and each new one is kept as it finishes."""
+    results: dict[str, Any] = {}
+    if progress is not None and hasattr(progress, "start"):
+        progress.start(len(tasks))
+    if store is not None:
+        for key in store.done() & set(tasks):
+            results[key] = store.load(key)
+            if progress:
+                progress(failed=isinstance(results[key], TaskFailure), resumed=True)
+    todo = {k: v for k, v in tasks.items() if k not in results}
+    for key, res in ex.run(fn, todo) if todo else ():
+        results[key] = res
+        if store is not None:
+            store.save(key, res)
+        if progress:
+            progress(failed=isinstance(res, TaskFailure))
+    return results
+
+
+def write_files(root: Path, files: Mapping[str, bytes]) -> None:
+    """A task's files under ``root`` (paths checked to stay inside it)."""
+    root.mkdir(parents=True, exist_ok=True)
+    base = root.resolve()
+    for rel, data in files.items():
+        p = (root / rel).resolve()
+        if base not in p.parents:
+            raise AtlasMpcError(f"a task returned a file outside its directory: {rel!r}")
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_bytes(data)

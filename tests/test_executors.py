@@ -1,0 +1,184 @@
+"""The task layer (atlas_mpc.executors): compare, omct and batch on local processes and
+on a real dask.distributed LocalCluster, resume after an interruption, refused changes,
+a killed worker, an unreachable scheduler."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from helpers import fast_config, roll_step_file
+
+from atlas_mpc.errors import AtlasMpcError
+from atlas_mpc.executors import ProgressReport, ResumeStore
+from atlas_mpc.jobs import batch, compare, omct
+from atlas_mpc.omct import OmctSettings
+
+pytest.importorskip("distributed")
+
+
+def _cfg():
+    return fast_config(6).replace("solver.compile", False)
+
+
+def _profiles(tmp_path: Path, n: int = 2) -> list[Path]:
+    out = []
+    for i in range(n):
+        p = roll_step_file(tmp_path / "in" / f"roll_{i}.csv")
+        out.append(p)
+    return out
+
+
+def _tree(d: Path) -> dict[str, bytes]:
+    """Every file under ``d`` (the report aside: it holds the run's date)."""
+    return {str(p.relative_to(d)): p.read_bytes() for p in sorted(d.rglob("*"))
+            if p.is_file() and p.name != "report.html"}  # fmt: skip
+
+
+class Counting(ProgressReport):
+    """A progress report that remembers how many tasks were resumed."""
+
+    def __init__(self):
+        super().__init__("test", stream=open(os.devnull, "w"))
+
+
+@pytest.mark.slow
+def test_compare_batch_and_omct_on_a_local_cluster_equal_local_processes(tmp_path):
+    """compare, batch and a few OMCT points on a real 2-worker LocalCluster write the
+    same files, byte for byte, as on local processes (reports aside: they are dated)."""
+    cfg, profs = _cfg(), _profiles(tmp_path)
+    compare(profs, out_dir=tmp_path / "c1", config=cfg, controllers=("mpc", "lqr"), workers=2)
+    compare(profs, out_dir=tmp_path / "c2", config=cfg, controllers=("mpc", "lqr"), dask=2)
+    assert _tree(tmp_path / "c1") == _tree(tmp_path / "c2")
+    batch(profs, out_dir=tmp_path / "b1", config=cfg, workers=1)
+    batch(profs, out_dir=tmp_path / "b2", config=cfg, dask=2)
+    t1, t2 = _tree(tmp_path / "b1"), _tree(tmp_path / "b2")
+    strip = lambda t: {k: v for k, v in t.items() if k != "summary.csv"}  # noqa: E731 - wall time differs
+    assert strip(t1) == strip(t2)
+    s = OmctSettings(controllers=("lqr",), rows=("roll",), frequencies=(1.0, 2.0), workers=2)
+    omct(cfg, s, tmp_path / "o1")
+    omct(cfg, s, tmp_path / "o2", dask=2)
+    a = json.loads((tmp_path / "o1" / "omct.json").read_text())["points"]
+    b = json.loads((tmp_path / "o2" / "omct.json").read_text())["points"]
+    assert a == b
+
+
+def test_batch_records_a_failed_profile_and_finishes_the_others(tmp_path):
+    """A profile that cannot be read is a row with its error in summary.csv; the other
+    profiles' runs are written; nothing is left of the resume store."""
+    good = _profiles(tmp_path, 1)[0]
+    bad = tmp_path / "in" / "broken.csv"
+    bad.write_text("t,fx,fy,fz,wx,wy,wz\n0,0,0,9.8,0,0,0\nnot,a,number,row,,,\n")
+    out = batch([good, bad], out_dir=tmp_path / "b", config=_cfg(), workers=1)
+    rows = (out / "summary.csv").read_text().splitlines()
+    assert rows[0].startswith("profile,status,E,violations")
+    status = {r.split(",")[0]: r.split(",")[1] for r in rows[1:]}
+    assert status == {"roll_0": "ok", "broken": "failed"}
+    assert "broken.csv" in [r for r in rows if r.startswith("broken")][0]
+    assert (out / "roll_0" / "commands.csv").exists() and not (out / "broken").exists()
+    assert not (tmp_path / ".b.resume").exists()
+
+
+def test_a_changed_configuration_is_refused_naming_what_differs(tmp_path):
+    """An interrupted job's store holds its signature: a rerun with another horizon is
+    refused with the key and both values; the store is left as it was."""
+    profs = _profiles(tmp_path, 1)
+    sig = {"job": "batch", "config": _cfg().to_dict(), "inputs": {"roll_0": "x"}}
+    ResumeStore(tmp_path / "b", sig)
+    other = dict(sig, config=_cfg().replace("mpc.horizon_steps", 7).to_dict())
+    with pytest.raises(AtlasMpcError, match=r"mpc\.horizon_steps: 6 → 7"):
+        ResumeStore(tmp_path / "b", other)
+    with pytest.raises(AtlasMpcError, match="interrupted run with other settings"):
+        batch(profs, out_dir=tmp_path / "b", config=_cfg(), workers=1)
+
+
+def _cli(args):
+    env = {**os.environ, "ATLAS_MPC_COMPILE": "0"}
+    return subprocess.Popen([sys.executable, "-m", "atlas_mpc.cli", *args], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+
+
+@pytest.mark.slow
+def test_batch_resumes_after_sigterm_without_recomputing_finished_profiles(tmp_path):
+    """`atlas-mpc batch` is sent SIGTERM once two profiles are done; the rerun of the same
+    command reports them resumed (not recomputed) and completes the output."""
+    cfg_file = tmp_path / "fast.toml"
+    cfg_file.write_text('[mpc]\ncontrol_period = 0.05\ndt = 0.05\nhorizon_steps = 6\n'
+                        '[solver]\ncompile = false\n')  # fmt: skip
+    profs = [str(p) for p in _profiles(tmp_path, 6)]
+    args = ["batch", *profs, "--out", str(tmp_path / "b"), "--config", str(cfg_file),
+            "--workers", "1"]  # fmt: skip
+    proc = _cli(args)
+    store = tmp_path / ".b.resume"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and len(list(store.glob("*.pkl"))) < 2:
+        time.sleep(0.1)
+    finished = len(list(store.glob("*.pkl")))
+    proc.send_signal(signal.SIGTERM)
+    proc.communicate(timeout=60)
+    assert proc.returncode == 143 and not (tmp_path / "b").exists() and 2 <= finished < 6
+    again = _cli(args)
+    out, err = again.communicate(timeout=300)
+    assert again.returncode == 0, err
+    resumed = int(err.strip().splitlines()[-1].split(" resumed")[0].rsplit(" ", 1)[-1])
+    assert resumed >= finished and len(out.splitlines()) >= 7
+    assert not store.exists()
+
+
+@pytest.mark.slow
+def test_a_killed_worker_is_retried_and_the_result_is_complete(tmp_path):
+    """On a 2-worker LocalCluster one worker process is killed mid-batch: the scheduler
+    retries its task on another worker and every profile's run is in the output."""
+    from distributed import Client, LocalCluster
+
+    profs = _profiles(tmp_path, 4)
+    with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None) as cluster:
+        client = Client(cluster)
+        pids = list(client.run(os.getpid).values())
+
+        def kill_one():
+            time.sleep(2.0)
+            os.kill(pids[0], signal.SIGKILL)
+
+        killer = threading.Thread(target=kill_one)
+        killer.start()
+        out = batch(profs, out_dir=tmp_path / "b", config=_cfg(),
+                    scheduler=cluster.scheduler_address)  # fmt: skip
+        killer.join()
+        client.close()
+    rows = (out / "summary.csv").read_text().splitlines()[1:]
+    assert len(rows) == 4 and all(",ok," in r for r in rows)
+
+
+def test_an_unreachable_scheduler_is_a_one_line_error(tmp_path):
+    """--scheduler at a port nobody listens on: exit 2 and one line naming it."""
+    prof = _profiles(tmp_path, 1)[0]
+    proc = _cli(["batch", str(prof), "--out", str(tmp_path / "b"),
+                 "--scheduler", "tcp://127.0.0.1:9"])  # fmt: skip
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 2 and "tcp://127.0.0.1:9" in err
+    assert len(err.strip().splitlines()) == 1
+
+
+def test_progress_without_a_terminal_is_a_line_with_done_failures_and_eta():
+    """Not a terminal: a line every few seconds and at the end, with done/total,
+    failures and the ETA."""
+    import io
+
+    buf = io.StringIO()
+    p = ProgressReport("job", stream=buf, every=0.0)
+    p.start(3)
+    p(failed=False)
+    p(failed=True)
+    p(resumed=True)
+    lines = buf.getvalue().splitlines()
+    assert lines[-1].startswith("job: 3/3 done, 1 failed, 1 resumed, ETA")
+    assert len(lines) == 3 and np.isfinite(len(lines))
