@@ -37,10 +37,35 @@ def _profiles(tmp_path: Path, n: int = 2) -> list[Path]:
     return out
 
 
-def _tree(d: Path) -> dict[str, bytes]:
-    """Every file under ``d`` (the report aside: it holds the run's date)."""
-    return {str(p.relative_to(d)): p.read_bytes() for p in sorted(d.rglob("*"))
-            if p.is_file() and p.name != "report.html"}  # fmt: skip
+#: Columns and keys that hold wall-clock times, which no two runs share.
+TIMING = ("solve_time_ms", "time", "wall", "real_time_factor", "worst_step")
+
+
+def _untimed(x):
+    if isinstance(x, dict):
+        return {k: _untimed(v) for k, v in x.items() if not any(t in k for t in TIMING)}
+    if isinstance(x, list):
+        return [_untimed(v) for v in x]
+    return x
+
+
+def _tree(d: Path) -> dict:
+    """Every result under ``d``: command files byte for byte, trajectories and JSON
+    without their wall-clock times (reports aside: they hold those too)."""
+    out = {}
+    for p in sorted(d.rglob("*")):
+        key = str(p.relative_to(d))
+        if not p.is_file() or p.name == "report.html":
+            continue
+        if p.suffix == ".json":
+            out[key] = _untimed(json.loads(p.read_text()))
+        elif p.name in ("trajectory.csv", "summary.csv"):
+            rows = [r.split(",") for r in p.read_text().splitlines()]
+            keep = [i for i, h in enumerate(rows[0]) if not any(t in h for t in TIMING)]
+            out[key] = [[r[i] for i in keep] for r in rows]
+        else:
+            out[key] = p.read_bytes()
+    return out
 
 
 class Counting(ProgressReport):
@@ -60,9 +85,7 @@ def test_compare_batch_and_omct_on_a_local_cluster_equal_local_processes(tmp_pat
     assert _tree(tmp_path / "c1") == _tree(tmp_path / "c2")
     batch(profs, out_dir=tmp_path / "b1", config=cfg, workers=1)
     batch(profs, out_dir=tmp_path / "b2", config=cfg, dask=2)
-    t1, t2 = _tree(tmp_path / "b1"), _tree(tmp_path / "b2")
-    strip = lambda t: {k: v for k, v in t.items() if k != "summary.csv"}  # noqa: E731 - wall time differs
-    assert strip(t1) == strip(t2)
+    assert _tree(tmp_path / "b1") == _tree(tmp_path / "b2")
     s = OmctSettings(controllers=("lqr",), rows=("roll",), frequencies=(1.0, 2.0), workers=2)
     omct(cfg, s, tmp_path / "o1")
     omct(cfg, s, tmp_path / "o2", dask=2)
@@ -82,7 +105,7 @@ def test_batch_records_a_failed_profile_and_finishes_the_others(tmp_path):
     assert rows[0].startswith("profile,status,E,violations")
     status = {r.split(",")[0]: r.split(",")[1] for r in rows[1:]}
     assert status == {"roll_0": "ok", "broken": "failed"}
-    assert "broken.csv" in [r for r in rows if r.startswith("broken")][0]
+    assert "broken.csv" in next(r for r in rows if r.startswith("broken"))
     assert (out / "roll_0" / "commands.csv").exists() and not (out / "broken").exists()
     assert not (tmp_path / ".b.resume").exists()
 

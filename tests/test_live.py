@@ -92,7 +92,7 @@ def test_binary_packets_round_trip_exactly():
             + b"\x02\x00"
             + encode_vehicle(1, 0.0, [0, 0, G], [0, 0, 0])[6:],
             "version",
-        ),  # fmt: skip
+        ),
         (encode_vehicle(1, 0.0, [np.nan, 0, G], [0, 0, 0]), "non_finite"),
     ],
 )
@@ -231,7 +231,7 @@ def test_a_live_run_computes_what_cue_computes_on_its_reference(tmp_path):
     files = read_run(tmp_path / "run")
     assert set(files.run["live"]) >= {"input_stream", "latency_ms", "dropped", "events"}
     handover = next(t for t, what in run.log.events if what == "return to neutral")
-    n = int(round(handover / cfg.mpc.control_period))
+    n = round(handover / cfg.mpc.control_period)
     again = cue(tmp_path / "run" / "reference.csv", config=cfg, sanity=False)
     live_cmd = np.hstack([run.result.tau_cmd, run.result.gantry_a_cmd])[:n]
     cue_cmd = np.hstack([again.result.tau_cmd, again.result.gantry_a_cmd])[:n]
@@ -261,7 +261,7 @@ def test_a_long_outage_brings_the_platform_to_neutral(tmp_path):
     """The stream stops for good mid-manoeuvre: the reference decays to neutral, the
     return to neutral brings the platform upright, at rest and centred, and the run
     records how long that took; no limit is exceeded on the way."""
-    run, cfg, _ = _live_run(tmp_path, lane_change(2.5), 12.0)
+    run, _cfg, _ = _live_run(tmp_path, lane_change(2.5), 12.0)
     assert run.metrics.violations == 0
     assert run.log.neutral_times and run.log.neutral_times[0][1] < NEUTRAL_WITHIN_S
     assert run.log.stop_reason == "neutral"
@@ -294,8 +294,9 @@ def test_sigterm_washes_out_and_leaves_a_complete_run(tmp_path):
     port_box.bind((LOOPBACK, 0))
     port = port_box.getsockname()[1]
     port_box.close()
+    config = str(_config_file(tmp_path, cfg))
     proc = _cli(["live", "--input", f"atlas:{LOOPBACK}:{port}", "--duration", "60",
-                 "--out", str(tmp_path / "run"), "--config", str(_config_file(tmp_path, cfg))])  # fmt: skip
+                 "--out", str(tmp_path / "run"), "--config", config])  # fmt: skip
     sender = threading.Thread(
         target=stream_profile, args=(lane_change(8.0), (LOOPBACK, port), 50.0)
     )
@@ -303,7 +304,7 @@ def test_sigterm_washes_out_and_leaves_a_complete_run(tmp_path):
     sender.start()
     time.sleep(3.0)
     proc.send_signal(signal.SIGTERM)
-    out, err = proc.communicate(timeout=90)
+    _out, err = proc.communicate(timeout=90)
     sender.join(30)
     assert proc.returncode == 0, err
     run = json.loads((tmp_path / "run" / "run.json").read_text())
