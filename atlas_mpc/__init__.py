@@ -53,6 +53,9 @@ _API = {
     "ReferenceWindow": "atlas_mpc.reference",
     "SimulationResult": "atlas_mpc.simulation",
     "RunMetrics": "atlas_mpc.metrics",
+    "FalseCues": "atlas_mpc.metrics",
+    "frequency_responses": "atlas_mpc.omct",
+    "batch": "atlas_mpc.jobs",
 }
 
 __all__ = ["__version__", *_API]

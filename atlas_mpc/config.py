@@ -682,10 +682,10 @@ class SimulationParams:
     """Closed-loop plant settings: integrator tolerances and model mismatch.
 
     The plant uses the nominal platform scaled by the ``*_scale`` factors (1: no
-    mismatch) and always the exact kinematics. ``integrator`` is ``rk45`` (scipy's
-    adaptive ``solve_ivp`` with ``rtol``/``atol``) or ``rk4`` (CasADi, fixed steps of at
-    most ``rk4_step`` seconds: about 100 times faster, what the virtual platform runs in
-    real time).
+    mismatch) and always the exact kinematics. ``integrator`` is ``rk4`` (the default:
+    CasADi, fixed steps of at most ``rk4_step`` seconds, 0.14 ms a period) or ``rk45``
+    (scipy's adaptive ``solve_ivp`` with ``rtol``/``atol``, about 40 times slower; the
+    two agree to 2e-13 in the state over 1 s).
     """
 
     mass_scale: float = 1.0
@@ -693,7 +693,7 @@ class SimulationParams:
     friction_scale: float = 1.0
     rtol: float = 1e-8
     atol: float = 1e-10
-    integrator: str = "rk45"
+    integrator: str = "rk4"
     rk4_step: float = 0.001  # [s]
 
     def __post_init__(self) -> None:

@@ -99,6 +99,53 @@ def cueing_score(
 
 
 @dataclass(frozen=True)
+class FalseCues:
+    """False cues that E's weighted RMSE hides (docs/design.md §5), in seconds of the
+    run and degrees per second.
+
+    Attributes
+    ----------
+    false_rotation_s : float
+        Time during which the perceived rotation ‖ω̂‖ exceeds the rotation threshold
+        (``perception.tilt_rate_threshold``) while the vehicle's perceived ‖ω̂_ref‖ does
+        not: rotation felt that the vehicle never made.
+    wrong_force_s : float
+        Time during which a horizontal perceived specific force (x or y) exceeds the
+        specific-force threshold (``perception.score_specific_force``) and points
+        against the vehicle's.
+    peak_roll_rate_deg_s, peak_pitch_rate_deg_s : float
+        Largest body roll and pitch rates of the platform [deg/s].
+    peak_tilt_rate_ratio : float
+        The larger of those over the tilt-rate threshold (above 1: a tilt that can be
+        felt as a rotation).
+    """
+
+    false_rotation_s: float
+    wrong_force_s: float
+    peak_roll_rate_deg_s: float
+    peak_pitch_rate_deg_s: float
+    peak_tilt_rate_ratio: float
+
+
+def false_cues(result: SimulationResult, perception: PerceptionParams) -> FalseCues:
+    """The :class:`FalseCues` of a run."""
+    fp, wp = perceived_signals(result.f_B, result.omega_B, result.dt, perception)
+    fr, wr = perceived_signals(result.f_ref, result.omega_ref, result.dt, perception)
+    thr_w, thr_f = perception.tilt_rate_threshold, perception.score_specific_force
+    felt = np.linalg.norm(wp, axis=1) > thr_w
+    real = np.linalg.norm(wr, axis=1) > thr_w
+    wrong = np.any((np.abs(fp[:, 0:2]) > thr_f) & (fp[:, 0:2] * fr[:, 0:2] < 0), axis=1)
+    rates = np.degrees(np.max(np.abs(result.omega_B[:, 0:2]), axis=0))
+    return FalseCues(
+        false_rotation_s=float(np.sum(felt & ~real) * result.dt),
+        wrong_force_s=float(np.sum(wrong) * result.dt),
+        peak_roll_rate_deg_s=float(rates[0]),
+        peak_pitch_rate_deg_s=float(rates[1]),
+        peak_tilt_rate_ratio=float(np.max(rates) / np.degrees(thr_w)),
+    )
+
+
+@dataclass(frozen=True)
 class RunMetrics:
     """Summary numbers of one closed-loop run."""
 
@@ -125,6 +172,7 @@ class RunMetrics:
     worst_step_time_s: float = 0.0  # t of the slowest controller step [s]
     worst_step_after_startup_ms: float = 0.0  # slowest step after the start-up solve [ms]
     real_time_factor: float = float("inf")  # simulated seconds per controller second
+    false: FalseCues | None = None  # false cues (None: not computed)
 
     @property
     def wheel_violations(self) -> int:
@@ -201,4 +249,5 @@ def run_metrics(result: SimulationResult, config: Config) -> RunMetrics:
             if np.sum(st) > 0
             else float("inf")
         ),
+        false=false_cues(result, config.perception),
     )

@@ -72,6 +72,8 @@ DEFAULT_FREQUENCIES = tuple(10.0 ** (k / 5) for k in range(-5, 7))
 AMPLITUDES = {"w": 0.1, "f": 0.5}
 #: Settling before the measurement, and the measured stretch: whole periods, at least
 #: these many periods and seconds [s].
+#: A gain below this (in the row's unit) is no response: its phase is not reported.
+GAIN_FLOOR = 1e-6
 SETTLE_PERIODS, SETTLE_MIN_S = 2, 8.0
 MEASURE_PERIODS, MEASURE_MIN_S = 2, 6.0
 
@@ -137,7 +139,9 @@ class OmctPoint:
     """One test point: the response of ``controller`` on ``row`` at ``omega``.
 
     ``gain`` is ``|Y|/|U|`` (units :func:`gain_unit`), ``phase_deg`` ``arg(Y/U)`` in
-    degrees in (−180, 180]. ``limited`` is true where a limit was reached (a command
+    degrees in (−180, 180], None where the gain is below :data:`GAIN_FLOOR` (no
+    response: a phase of rounding noise is no measurement); ``amplitude`` the input's
+    amplitude used. ``limited`` is true where a limit was reached (a command
     scaled into a limit, a fallback, a plant-side violation, the gantry beyond 95 % of
     its stroke, or the skid limit at its margin).
     """
@@ -149,7 +153,7 @@ class OmctPoint:
     omega_rad_s: float
     amplitude: float
     gain: float
-    phase_deg: float
+    phase_deg: float | None
     limited: bool
     violations: int
     limited_commands: int
@@ -171,10 +175,12 @@ def measure_point(
     result: Any, metrics: Any, profile: Profile, controller: str, row: str, omega: float
 ) -> OmctPoint:
     """Gain and phase of one closed-loop test run (``result``, its ``metrics``) over the
-    whole periods after settling."""
-    n_settle, _ = point_timing(omega, result.dt)
+    whole periods after settling: exactly ``n_measure`` samples, so the profile's last
+    sample (where a washout's differenced rate repeats the one before it) is never
+    fitted."""
+    n_settle, n_measure = point_timing(omega, result.dt)
     inp, out = ROWS[row]
-    sl = slice(n_settle, None)
+    sl = slice(n_settle, n_settle + n_measure)
     t = result.t[sl]
     u = np.hstack([profile.f_ref, profile.omega_ref])[sl, CHANNELS.index(inp)]
     H = first_harmonic(t, _channel(result, out)[sl], omega) / first_harmonic(t, u, omega)
@@ -192,9 +198,9 @@ def measure_point(
         input=inp,
         output=out,
         omega_rad_s=omega,
-        amplitude=AMPLITUDES[inp[0]],
+        amplitude=float(profile.metadata.get("amplitude", AMPLITUDES[inp[0]])),
         gain=float(abs(H)),
-        phase_deg=float(np.degrees(np.angle(H))),
+        phase_deg=float(np.degrees(np.angle(H))) if abs(H) >= GAIN_FLOOR else None,
         limited=limited,
         violations=metrics.violations,
         limited_commands=metrics.limited_commands,
@@ -266,9 +272,28 @@ def write_table(path: Path, points: Sequence[OmctPoint]) -> None:
                     repr(p.amplitude),
                     repr(p.gain),
                     gain_unit(p.row),
-                    repr(p.phase_deg),
+                    "" if p.phase_deg is None else repr(p.phase_deg),
                     int(p.limited),
                     p.violations,
                     repr(p.peak_workspace_utilisation),
                 ]
             )
+
+
+def frequency_responses(points: Sequence[OmctPoint]) -> dict[tuple[str, str], Any]:
+    """The OMCT points as python-control data: ``{(controller, row):
+    control.FrequencyResponseData}``, the complex response ``gain · e^{i phase}`` at
+    each measured frequency [rad/s] (points without a response are left out), for
+    ``control.bode_plot`` and the rest of python-control's frequency-domain tools."""
+    import control as ct
+
+    out = {}
+    for key in dict.fromkeys((p.controller, p.row) for p in points):
+        sel = sorted((p for p in points if (p.controller, p.row) == key and p.phase_deg
+                      is not None), key=lambda p: p.omega_rad_s)  # fmt: skip
+        if not sel:
+            continue
+        w = np.array([p.omega_rad_s for p in sel])
+        H = np.array([p.gain * np.exp(1j * np.radians(p.phase_deg)) for p in sel])
+        out[key] = ct.frd(H, w, name=f"{key[0]}:{key[1]}")
+    return out

@@ -1,7 +1,8 @@
 """Pin E for every bundled profile and controller (the refactoring invariant, issue 19).
 
 Each bundled profile's first ``--seconds`` seconds, at a 20 Hz control period with a
-10-node horizon (so the whole library runs in minutes), for the MPC with the oracle,
+10-node horizon (so the whole library runs in minutes), the plant's ``rk45``
+integrator (``--integrator rk4`` compares the fixed-step plant), for the MPC with the oracle,
 ``hold`` and ``decay`` previews, the LQR and the ideal washout. Writes JSON
 ``{profile: {controller: E}}``; ``tests/test_reference.py`` compares the code against
 ``tests/data/e_pins.json`` to 1e-9 relative.
@@ -29,9 +30,9 @@ from atlas_mpc.profiles import Profile, bundled_profiles, load_profile
 RUNS = ("mpc", "mpc-hold", "mpc-decay", "lqr", "washout")
 
 
-def pin_config(run: str) -> Config:
+def pin_config(run: str, integrator: str = "rk45") -> Config:
     cfg = fast_config(10)
-    cfg = cfg.replace("solver.compile", False)
+    cfg = cfg.replace("solver.compile", False, "simulation.integrator", integrator)
     if run.startswith("mpc-"):
         cfg = cfg.replace("mpc.preview", run.split("-")[1])
     return cfg
@@ -48,7 +49,7 @@ def truncated(path: Path, seconds: float, dt: float) -> Profile:
         return cut.resample(dt)
 
 
-def pin_table(seconds: float, names: list[str] | None = None) -> dict:
+def pin_table(seconds: float, names: list[str] | None = None, integrator: str = "rk45") -> dict:
     table: dict = {}
     for bp in bundled_profiles():
         name, path = bp.name, bp.path
@@ -56,7 +57,7 @@ def pin_table(seconds: float, names: list[str] | None = None) -> dict:
             continue
         table[name] = {}
         for run in RUNS:
-            cfg = pin_config(run)
+            cfg = pin_config(run, integrator)
             prof = truncated(path, seconds, cfg.mpc.control_period)
             result = closed_loop(cfg, prof, run.split("-")[0])
             table[name][run] = run_metrics(result, cfg).score.E
@@ -69,8 +70,9 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=4.0)
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--only", nargs="*")
+    ap.add_argument("--integrator", default="rk45", help="the plant's (the pins: rk45)")
     a = ap.parse_args()
-    table = pin_table(a.seconds, a.only)
+    table = pin_table(a.seconds, a.only, a.integrator)
     a.out.write_text(json.dumps({"seconds": a.seconds, "E": table}, indent=1) + "\n")
 
 

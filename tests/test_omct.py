@@ -21,6 +21,7 @@ from atlas_mpc.errors import AtlasMpcError
 from atlas_mpc.jobs import omct, omct_point
 from atlas_mpc.omct import (
     DEFAULT_FREQUENCIES,
+    GAIN_FLOOR,
     ROWS,
     OmctSettings,
     first_harmonic,
@@ -166,3 +167,46 @@ def test_settings_are_validated():
         OmctSettings(rows=())
     with pytest.raises(AtlasMpcError, match="workers"):
         OmctSettings(workers=0)
+
+
+@pytest.mark.slow
+def test_washout_heave_matches_its_continuous_high_pass_at_100_hz():
+    """The washout's heave row at 100 Hz (its gantry's z channel on the ideal platform)
+    equals the continuous third-order high-pass k_t s³/((s² + 2ζω_n s + ω_n²)(s + ω_b))
+    at jω within 1 % and 1° from 0.1 to 15.8 rad/s (the ZOH discretisation had 30 % and
+    219° at 0.1 rad/s)."""
+    from atlas_mpc.controllers.washout import translational_highpass
+
+    cfg = Config()
+    for w in (0.1, 1.0, 15.85):
+        pt = omct_point(cfg, "washout", "heave", w)
+        H = complex(ct.evalfr(translational_highpass(cfg.washout, 2), 1j * w))
+        assert pt.gain == pytest.approx(abs(H), rel=GAIN_RTOL)
+        assert pt.phase_deg == pytest.approx(np.degrees(np.angle(H)), abs=PHASE_TOL_DEG)
+
+
+def test_no_response_has_no_phase():
+    """The sphere-only heave row has no response (gain at rounding level): its phase is
+    None in the point and empty in omct.csv, not a number of noise."""
+    cfg = fast_config(10).replace("gantry.enabled", False)
+    pt = omct_point(cfg, "washout", "heave", 1.0)
+    assert pt.gain < GAIN_FLOOR and pt.phase_deg is None
+
+
+def test_omct_points_are_python_control_frequency_response_data():
+    """frequency_responses gives one control.FrequencyResponseData per controller and
+    row whose response at each frequency is gain·e^{i·phase} of the points."""
+    from atlas_mpc.omct import OmctPoint, frequency_responses
+
+    def pt(w, g, ph):
+        return OmctPoint("washout", "roll", "wx", "wx", w, 0.1, g, ph, False, 0, 0, 0, 0.0,
+                         0.0, 0.0)  # fmt: skip
+
+    frd = frequency_responses([pt(2.0, 0.5, -30.0), pt(1.0, 0.9, -10.0), pt(4.0, 1e-9, None)])
+    sys = frd[("washout", "roll")]
+    assert isinstance(sys, ct.FrequencyResponseData)
+    np.testing.assert_allclose(sys.omega, [1.0, 2.0])
+    np.testing.assert_allclose(
+        np.ravel(sys.frdata),
+        [0.9 * np.exp(-1j * np.radians(10)), 0.5 * np.exp(-1j * np.radians(30))],
+    )

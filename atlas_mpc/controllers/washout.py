@@ -13,7 +13,8 @@ rate trajectory:
   ``a_G = k_t HP_t(·)``, ``HP_t(s) = s²/(s² + 2ζ_n ω_n s + ω_n²) · s/(s + ω_b)`` (third
   order, so a sustained step leaves the gantry at rest again; Reid & Nahon), and
   integrated twice (zero-order hold) to the gantry's velocity and position; without the
-  gantry it is reported as unused.
+  gantry it is reported as unused. That filter is discretised by Tustin's method (it
+  keeps the three zeros at s = 0 on z = 1); the others by zero-order hold.
 
 The desired attitude is ``q_d = q_tilt(φ, θ) ⊗ q_rot`` with ``q_rot`` the integral of
 ``ω_hp``; body rates and accelerations follow by differencing ``q_d`` on the grid.
@@ -60,11 +61,12 @@ def translational_highpass(p: WashoutParams, axis: int) -> ct.TransferFunction:
 
 
 class _Channel:
-    """One scalar filter, discretised with zero-order hold at ``dt`` and started at rest
-    of its first input; advanced one sample at a time."""
+    """One scalar filter, discretised at ``dt`` (``method``: zero-order hold, or Tustin,
+    which keeps every zero at s = 0 on z = 1) and started at rest of its first input;
+    advanced one sample at a time."""
 
-    def __init__(self, tf: ct.TransferFunction, dt: float) -> None:
-        sysd = ct.sample_system(ct.tf2ss(tf), dt, method="zoh")
+    def __init__(self, tf: ct.TransferFunction, dt: float, method: str = "zoh") -> None:
+        sysd = ct.sample_system(ct.tf2ss(tf), dt, method=method)
         self.A, self.B, self.C, self.D = (np.asarray(m) for m in (sysd.A, sysd.B, sysd.C, sysd.D))
         self.x: np.ndarray | None = None
 
@@ -109,7 +111,10 @@ class WashoutFilter:
         self.gantry = config.gantry.enabled
         self._hp = [_Channel(rotational_highpass(p), dt) for _ in range(3)]
         self._lp = [_Channel(tilt_lowpass(p), dt) for _ in range(2)]
-        self._tr = [_Channel(translational_highpass(p, i), dt) for i in range(3)]
+        # the third-order high-pass by Tustin: zero-order hold keeps only one of its three
+        # zeros at z = 1, so its low-frequency gain and phase were wrong (at 0.1 rad/s,
+        # gain 0.70 of the continuous filter's and phase 219° off; Tustin: 1e-6, 1e-6°)
+        self._tr = [_Channel(translational_highpass(p, i), dt, "tustin") for i in range(3)]
         self._tilt: np.ndarray | None = None
         self._q_rot = np.array([1.0, 0.0, 0.0, 0.0])
         self._f0z: float | None = None

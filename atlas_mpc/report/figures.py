@@ -16,6 +16,28 @@ from atlas_mpc.rotations import quat_to_rotation, rotation_to_euler
 from atlas_mpc.simulation import SimulationResult, plant_params
 
 AXES = "xyz"
+#: One line style per controller, in drawing order, so that none hides another.
+LINESTYLES = ("-", "--", "-.", ":")
+#: Utilisation panels end here; a run beyond it is marked at the edge, not rescaled.
+UTILISATION_TOP = 1.5
+
+
+def _style(i: int) -> dict:
+    """Line style and drawing order of the ``i``-th controller (later ones on top,
+    dashed, so the first is never hidden)."""
+    return {"ls": LINESTYLES[i % len(LINESTYLES)], "zorder": 2 + i, "lw": 1.6 - 0.2 * (i % 3)}
+
+
+def _bounded(ax, t: np.ndarray, y: np.ndarray, name: str, i: int) -> None:
+    """``y`` on a panel bounded at :data:`UTILISATION_TOP`; samples beyond it are drawn
+    as triangles at the edge and named in the legend."""
+    over = y > UTILISATION_TOP
+    label = name if not over.any() else f"{name} (max {np.max(y):.3g}, off scale)"
+    (line,) = ax.plot(t, np.minimum(y, UTILISATION_TOP), label=label, **_style(i))
+    if over.any():
+        ax.plot(t[over], np.full(over.sum(), UTILISATION_TOP), "^", color=line.get_color(),
+                ms=4, zorder=10)  # fmt: skip
+    ax.set_ylim(0.0, UTILISATION_TOP * 1.05)
 
 
 def perceived_figure(results: Mapping[str, SimulationResult], config: Config, title: str) -> Figure:
@@ -27,12 +49,14 @@ def perceived_figure(results: Mapping[str, SimulationResult], config: Config, ti
     for i in range(3):
         ax[i, 0].plot(first.t, fr[:, i], "k", lw=2, label="vehicle")
         ax[i, 1].plot(first.t, np.degrees(wr[:, i]), "k", lw=2, label="vehicle")
-        for name, r in results.items():
+        for j, (name, r) in enumerate(results.items()):
             fp, wp = perceived_signals(r.f_B, r.omega_B, r.dt, config.perception)
-            ax[i, 0].plot(r.t, fp[:, i], label=name)
-            ax[i, 1].plot(r.t, np.degrees(wp[:, i]), label=name)
+            ax[i, 0].plot(r.t, fp[:, i], label=name, **_style(j))
+            ax[i, 1].plot(r.t, np.degrees(wp[:, i]), label=name, **_style(j))
         ax[i, 0].set_ylabel(f"perceived f_{AXES[i]} [m/s²]")
         ax[i, 1].set_ylabel(f"perceived ω_{AXES[i]} [deg/s]")
+        ax[i, 0].set_title(f"perceived specific force, {AXES[i]}", fontsize=9)
+        ax[i, 1].set_title(f"perceived angular velocity, {AXES[i]}", fontsize=9)
     ax[2, 0].set_xlabel("t [s]")
     ax[2, 1].set_xlabel("t [s]")
     ax[0, 1].legend(loc="best", fontsize=8)
@@ -54,12 +78,15 @@ def torque_figure(results: Mapping[str, SimulationResult], config: Config, title
         a.axhline(p.torque_max, color="r", lw=1)
         a.axhline(-p.torque_max, color="r", lw=1)
         a.set_ylabel(f"{name}\ntorque [N·m]")
+        a.set_title(f"{name}: wheel torques", fontsize=9)
         a.legend(loc="upper right", fontsize=8, ncol=3)
-    for name, r in results.items():
+    for j, (name, r) in enumerate(results.items()):
         util = np.abs(r.tau_cmd) / np.maximum(mu_r * r.normal, 1e-9)
-        ax[-1].plot(r.t, np.max(util, axis=1), label=name)
+        _bounded(ax[-1], r.t, np.max(util, axis=1), name, j)
     ax[-1].axhline(1.0, color="r", lw=1)
     ax[-1].set_ylabel("peak skid utilisation [-]")
+    ax[-1].set_title("skid-limit utilisation (triangles: off scale, e.g. lost contact)",
+                     fontsize=9)  # fmt: skip
     ax[-1].set_xlabel("t [s]")
     ax[-1].legend(fontsize=8)
     fig.suptitle(f"{title}: wheel torques (dotted: skid limit μ r N, red: motor limit)")
@@ -70,11 +97,12 @@ def attitude_figure(results: Mapping[str, SimulationResult], title: str) -> Figu
     """Sphere attitude as Euler angles (eq 17) [deg] for each controller."""
     fig = Figure(figsize=(11, 6), constrained_layout=True)
     ax = fig.subplots(3, 1, sharex=True)
-    for name, r in results.items():
+    for j, (name, r) in enumerate(results.items()):
         e = np.degrees(np.array([rotation_to_euler(quat_to_rotation(q)) for q in r.q]))
         for i, lab in enumerate(("roll Θ_X", "pitch Θ_Y", "yaw Θ_Z")):
-            ax[i].plot(r.t, e[:, i], label=name)
+            ax[i].plot(r.t, e[:, i], label=name, **_style(j))
             ax[i].set_ylabel(f"{lab} [deg]")
+            ax[i].set_title(lab, fontsize=9)
     ax[0].legend(fontsize=8)
     ax[2].set_xlabel("t [s]")
     fig.suptitle(f"{title}: sphere attitude")
@@ -94,11 +122,12 @@ def gantry_figure(results: Mapping[str, SimulationResult], config: Config, title
     for r_i, (attr, sym, unit, lim) in enumerate(rows):
         for i in range(3):
             a = ax[r_i, i]
-            for name, r in results.items():
-                a.plot(r.t, getattr(r, attr)[:, i], label=name)
+            for j, (name, r) in enumerate(results.items()):
+                a.plot(r.t, getattr(r, attr)[:, i], label=name, **_style(j))
             a.axhline(lim[i], color="r", lw=1)
             a.axhline(-lim[i], color="r", lw=1)
             a.set_ylabel(f"{sym}_{AXES[i]} [{unit}]")
+            a.set_title(f"gantry {sym}_{AXES[i]}", fontsize=9)
     for i in range(3):
         ax[2, i].set_xlabel("t [s]")
     ax[0, 0].legend(fontsize=8)
@@ -106,15 +135,21 @@ def gantry_figure(results: Mapping[str, SimulationResult], config: Config, title
     return fig
 
 
-def solve_time_figure(results: Mapping[str, SimulationResult]) -> Figure:
-    """Histogram of controller step times [ms] for the controllers that solve online."""
+def solve_time_figure(results: Mapping[str, SimulationResult], config: Config) -> Figure:
+    """Histogram of controller step times [ms] for the controllers that solve online,
+    with the control period and (when finite) the solver's time budget of ``config``."""
     fig = Figure(figsize=(8, 4), constrained_layout=True)
     ax = fig.subplots()
     for name, r in results.items():
         if np.any(r.step_time_ms > 0):
             ax.hist(r.step_time_ms, bins=40, alpha=0.6, label=name)
-    ax.axvline(10.0, color="r", lw=1, label="100 Hz budget")
+    period_ms = 1e3 * config.mpc.control_period
+    ax.axvline(period_ms, color="r", lw=1, label=f"control period {period_ms:g} ms")
+    budget = config.solver.time_budget_ms
+    if np.isfinite(budget):
+        ax.axvline(budget, color="darkorange", ls="--", lw=1, label=f"time budget {budget:g} ms")
     ax.set_xlabel("controller step time [ms]")
     ax.set_ylabel("steps")
+    ax.set_title("controller step time")
     ax.legend()
     return fig

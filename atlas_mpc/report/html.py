@@ -5,6 +5,7 @@ from __future__ import annotations
 import base64
 import html
 import io
+import math
 from collections.abc import Mapping
 
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -23,6 +24,31 @@ def _png(fig: Figure) -> str:
     return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
 
 
+def _false_cue_table(runs) -> list[str]:
+    """False cues per profile and controller (:class:`~atlas_mpc.metrics.FalseCues`)."""
+    out = [
+        "<h2>false cues</h2><p>Rotation felt but not made: time with perceived rotation above "
+        "the tilt-rate threshold while the vehicle's is below it. Force the wrong way: time "
+        "with a horizontal perceived specific force above its threshold and against the "
+        "vehicle's. Peak body rates against the tilt-rate threshold.</p>",
+        "<table><tr><th>profile</th><th>controller</th><th>rotation felt, not made [s]</th>"
+        "<th>force the wrong way [s]</th><th>peak roll rate [deg/s]</th>"
+        "<th>peak pitch rate [deg/s]</th><th>× tilt-rate threshold</th></tr>",
+    ]
+    for prof, ctrls in runs.items():
+        for name, (_, m) in ctrls.items():
+            f = m.false
+            if f is None:
+                continue
+            out.append(
+                f"<tr><td>{html.escape(prof)}</td><td>{name}</td><td>{f.false_rotation_s:.2f}</td>"
+                f"<td>{f.wrong_force_s:.2f}</td><td>{f.peak_roll_rate_deg_s:.1f}</td>"
+                f"<td>{f.peak_pitch_rate_deg_s:.1f}</td><td>{f.peak_tilt_rate_ratio:.1f}</td></tr>"
+            )
+    out.append("</table>")
+    return out
+
+
 def build_report(
     runs: Mapping[str, Mapping[str, tuple[SimulationResult, RunMetrics]]], config: Config
 ) -> str:
@@ -35,7 +61,8 @@ def build_report(
             s = m.score
             rows.append(
                 f"<tr><td>{html.escape(prof)}</td><td>{name}</td><td><b>{s.E:.2f}</b></td>"
-                f"<td>{s.rmse_specific_force:.3f}</td><td>{s.rmse_angular_velocity:.4f}</td>"
+                f"<td>{s.rmse_specific_force:.3f}</td>"
+                f"<td>{math.degrees(s.rmse_angular_velocity):.2f}</td>"
                 f"<td>{m.peak_torque:.0f}</td><td>{m.peak_skid_utilisation:.2f}</td>"
                 f"<td>{m.peak_workspace_utilisation:.2f}</td>"
                 f"<td>{m.wheel_violations}</td><td>{m.gantry_violations}</td>"
@@ -53,11 +80,12 @@ def build_report(
         "Workspace: peak |p_i| / stroke_i. "
         "Limited: steps whose command was scaled into the limits.</p>",
         "<table><tr><th>profile</th><th>controller</th><th>E</th><th>RMSE f̂ [m/s²]</th>"
-        "<th>RMSE ω̂ [rad/s]</th><th>peak τ [N·m]</th><th>peak skid util.</th>"
+        "<th>RMSE ω̂ [deg/s]</th><th>peak τ [N·m]</th><th>peak skid util.</th>"
         "<th>workspace</th><th>wheel viol.</th><th>gantry viol.</th><th>limited</th>"
         "<th>step p50 / p99 [ms]</th></tr>",
         *rows,
         "</table>",
+        *_false_cue_table(runs),
     ]
     for prof, ctrls in runs.items():
         res = {name: r for name, (r, _) in ctrls.items()}
@@ -67,7 +95,7 @@ def build_report(
             figures.torque_figure(res, config, prof),
             figures.attitude_figure(res, prof),
             *([figures.gantry_figure(res, config, prof)] if config.gantry.enabled else []),
-            figures.solve_time_figure(res),
+            figures.solve_time_figure(res, config),
         ):
             parts.append(f"<img src='{_png(fig)}'>")
     parts.append("</body></html>")

@@ -14,15 +14,21 @@ from matplotlib.figure import Figure
 
 from atlas_mpc.omct import ROW_GROUPS, ROWS, OmctPoint, gain_unit
 
+#: One line style and marker per controller, so that none hides another.
+STYLES = [("-", "o"), ("--", "s"), (":", "^"), ("-.", "D")]
+
 
 def bode_figure(points: Sequence[OmctPoint], rows: Sequence[str], title: str) -> Figure:
     """Gain (log) and phase [deg] against frequency [rad/s] for each row, controllers
-    overlaid; points where a limit was reached are drawn hollow."""
+    overlaid with their own line style and marker; points where a limit was reached are
+    drawn hollow; the phase is unwrapped along frequency; points without a response
+    (gain below the floor) have no phase."""
     fig = Figure(figsize=(4.2 * len(rows), 6.5), constrained_layout=True)
     ax = fig.subplots(2, len(rows), sharex=True, squeeze=False)
     controllers = list(dict.fromkeys(p.controller for p in points))
     for j, row in enumerate(rows):
-        for c in controllers:
+        for ci, c in enumerate(controllers):
+            ls, mk = STYLES[ci % len(STYLES)]
             sel = sorted(
                 (p for p in points if p.row == row and p.controller == c),
                 key=lambda p: p.omega_rad_s,
@@ -31,19 +37,22 @@ def bode_figure(points: Sequence[OmctPoint], rows: Sequence[str], title: str) ->
                 continue
             w = np.array([p.omega_rad_s for p in sel])
             g = np.array([max(p.gain, 1e-6) for p in sel])
-            ph = np.array([p.phase_deg for p in sel])
+            ph = np.array([np.nan if p.phase_deg is None else p.phase_deg for p in sel])
+            ok = np.isfinite(ph)
+            ph[ok] = np.degrees(np.unwrap(np.radians(ph[ok])))
             lim = np.array([p.limited for p in sel])
-            (line,) = ax[0, j].loglog(w, g, "-", label=c)
-            ax[1, j].semilogx(w, ph, "-", color=line.get_color())
+            (line,) = ax[0, j].loglog(w, g, ls, label=c, zorder=3 + ci)
+            ax[1, j].semilogx(w, ph, ls, color=line.get_color(), zorder=3 + ci)
             for a, y in ((ax[0, j], g), (ax[1, j], ph)):
-                a.plot(w[~lim], y[~lim], "o", color=line.get_color(), ms=4)
-                a.plot(w[lim], y[lim], "o", mfc="none", color=line.get_color(), ms=6)
+                a.plot(w[~lim], y[~lim], mk, color=line.get_color(), ms=4, zorder=3 + ci)
+                a.plot(w[lim], y[lim], mk, mfc="none", color=line.get_color(), ms=6,
+                       zorder=3 + ci)  # fmt: skip
         i, o = ROWS[row]
         ax[0, j].set_title(f"{row}: {i} → {o}")
         ax[0, j].set_ylabel(f"gain [{gain_unit(row)}]")
         ax[1, j].set_ylabel("phase [deg]")
         ax[1, j].set_xlabel("ω [rad/s]")
-        ax[1, j].set_ylim(-200, 200)
+        ax[1, j].set_title(f"{row}: phase (unwrapped)")
         ax[0, j].grid(True, which="both", alpha=0.3)
         ax[1, j].grid(True, which="both", alpha=0.3)
     ax[0, 0].legend(fontsize=8)
@@ -85,7 +94,8 @@ def omct_report(points: Sequence[OmctPoint], meta: dict[str, Any]) -> str:
         parts.append(
             f"<tr><td>{p.controller}</td><td>{p.row}</td><td>{p.omega_rad_s:.3f}</td>"
             f"<td>{p.gain:.3g}</td><td>{html.escape(gain_unit(p.row))}</td>"
-            f"<td>{p.phase_deg:+.1f}</td><td>{'yes' if p.limited else ''}</td></tr>"
+            f"<td>{'no response' if p.phase_deg is None else f'{p.phase_deg:+.1f}'}</td>"
+            f"<td>{'yes' if p.limited else ''}</td></tr>"
         )
     parts.append("</table></body></html>")
     return "\n".join(parts)

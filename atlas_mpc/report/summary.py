@@ -28,6 +28,14 @@ def format_run_summary(run: Any) -> str:
             f"{s.rmse_angular_velocity_axes[i]:12.4f}  "
             f"{_corr(s.corr_angular_velocity_axes[i])}"
         )
+    if m.false is not None:
+        fc = m.false
+        lines.append(
+            f"false cues  rotation felt but not made {fc.false_rotation_s:.2f} s, force the "
+            f"wrong way {fc.wrong_force_s:.2f} s; peak roll/pitch rate "
+            f"{fc.peak_roll_rate_deg_s:.1f}/{fc.peak_pitch_rate_deg_s:.1f} deg/s "
+            f"({fc.peak_tilt_rate_ratio:.1f}× the tilt-rate threshold)"
+        )
     lines += [
         f"limits      peak skid utilisation {m.peak_skid_utilisation:.3f}, peak torque "
         f"{m.peak_torque:.1f} N·m, wheel violations {m.wheel_violations} (skid {m.skid_events}, "
