@@ -27,6 +27,7 @@ import casadi as ca
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from atlas_mpc.codegen import BufferedFunction, compiled
 from atlas_mpc.config import Config, PlatformParams
 from atlas_mpc.controllers.base import Controller, ControlStep, PlatformState
 from atlas_mpc.layout import PLANT_STATE
@@ -76,7 +77,8 @@ class Plant:
         self.rtol, self.atol = config.simulation.rtol, config.simulation.atol
         self.integrator = config.simulation.integrator
         self._rk4_step = config.simulation.rk4_step
-        self._rk4: dict[float, ca.Function] = {}  # one function per period length
+        self._compile = config.solver.compile  # the rk4 step as C, through the cache
+        self._rk4: dict[float, BufferedFunction] = {}  # one function per period length
         self._N0, self._G, self._G_acc = normal_force_map(self.params, self.model.geometry)
 
     def traction(self, tau_cmd: np.ndarray, accel_centre_G: np.ndarray | None = None) -> Traction:
@@ -127,7 +129,7 @@ class Plant:
                 dx[PLANT_STATE["a"]] = lag_derivative(X["a"], a_cmd, self.gantry)
         return dx
 
-    def _rk4_function(self, dt: float) -> ca.Function:
+    def _rk4_function(self, dt: float) -> BufferedFunction:
         """One period ``dt`` of classical RK4 in equal steps of at most ``rk4_step``:
         ``(x, τ, a_sat) → x⁺`` with the servo's saturated command ``a_sat`` held (the
         same right-hand side as :meth:`_rhs`, on CasADi symbols)."""
@@ -152,7 +154,8 @@ class Plant:
                 k3 = rhs(s + h / 2 * k2)
                 k4 = rhs(s + h * k3)
                 s = s + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-            self._rk4[dt] = ca.Function("plant_rk4", [x, tau, a_sat], [s])
+            fn = ca.Function("plant_rk4", [x, tau, a_sat], [s])
+            self._rk4[dt] = BufferedFunction(compiled(fn) if self._compile else fn)
         return self._rk4[dt]
 
     def step(
@@ -174,7 +177,7 @@ class Plant:
                 if self.gantry is None
                 else np.clip(a_cmd, -self.gantry.acceleration_max_G, self.gantry.acceleration_max_G)
             )
-            xn = np.asarray(self._rk4_function(float(dt))(x, tau, a_sat)).ravel()
+            xn = self._rk4_function(float(dt))(x, tau, a_sat)[0].copy()
             xn[0:4] /= np.linalg.norm(xn[0:4])
             return xn
         sol = solve_ivp(
