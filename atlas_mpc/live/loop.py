@@ -221,7 +221,9 @@ class LiveLoop:
             cs = ControlStep(tau=safe.tau, accel_G=safe.accel_G, step_time_ms=0.0,
                              status="platform lost: brake", limited=True)  # fmt: skip
             return cs, CMD_BRAKE
-        washing = m.stale or m.shutdown_at is not None
+        # before the first sample the platform is at rest under the neutral reference:
+        # the return to neutral is for a stream that was lost, or the run's end
+        washing = (m.stale and m.stale_at is not None) or m.shutdown_at is not None
         if washing and m.w > NEUTRAL_HANDOVER and not m.returning:
             m.returning = True
             self.neutral.reset(st)
