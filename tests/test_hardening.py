@@ -656,11 +656,11 @@ def test_contact_scaling_keeps_the_gantry_brake(monkeypatch):
     the brake instead, every axis stays recoverable: 0 gantry violations."""
     from atlas_mpc.controllers.safety import SafetyCheck
 
-    assert _hostile_gantry_run(200, seed=0).gantry_violations == 0
+    assert _hostile_gantry_run(200, seed=1).gantry_violations == 0
     monkeypatch.setattr(
         SafetyCheck, "_contact_limited_towards", lambda self, a, brake: self._contact_limited(a)[0]
     )
-    assert _hostile_gantry_run(200, seed=0).gantry_violations > 0
+    assert _hostile_gantry_run(200, seed=1).gantry_violations > 0
 
 
 def test_budget_is_the_wall_clock_and_a_misshapen_solution_is_a_fallback(monkeypatch):
