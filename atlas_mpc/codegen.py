@@ -30,8 +30,46 @@ DEFAULT_FLAGS = ("-O1",)
 
 
 def cache_dir() -> Path:
-    """Where compiled libraries are kept."""
-    return Path(os.environ.get("ATLAS_MPC_CACHE", Path.home() / ".cache" / "atlas_mpc"))
+    """Where compiled libraries are kept (``ATLAS_MPC_CACHE``; unset or empty: the user's
+    ``~/.cache/atlas_mpc``, never the current directory)."""
+    env = os.environ.get("ATLAS_MPC_CACHE", "")
+    return Path(env) if env.strip() else Path.home() / ".cache" / "atlas_mpc"
+
+
+def _digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _verified(lib: Path) -> bool:
+    """The cached library matches the checksum recorded when it was written (a truncated
+    or altered library would crash the process when loaded: SIGBUS)."""
+    sums = lib.with_suffix(".sha256")
+    try:
+        return sums.read_text(encoding="ascii").strip() == _digest(lib)
+    except (OSError, UnicodeDecodeError):
+        return False
+
+
+def _build(cc: str, flags, src: Path, lib: Path, tmp: str) -> str | None:
+    """Compile ``src`` into the cache as ``lib`` with its checksum beside it (each
+    written aside and moved into place); the reason when it cannot."""
+    tmp_lib = Path(tmp) / lib.name
+    cmd = [cc, "-shared", "-fPIC", *flags, str(src), "-o", str(tmp_lib), "-lm"]
+    try:
+        subprocess.run(cmd, check=True, capture_output=True, timeout=1800)
+    except (subprocess.CalledProcessError, subprocess.TimeoutExpired, OSError) as exc:
+        detail = (getattr(exc, "stderr", b"") or b"").decode(errors="replace")[:200]
+        return f"{exc}; {detail}"
+    try:
+        lib.parent.mkdir(parents=True, exist_ok=True)
+        for data, dst in ((tmp_lib.read_bytes(), lib),
+                          (_digest(tmp_lib).encode(), lib.with_suffix(".sha256"))):  # fmt: skip
+            staged = dst.with_name(f".{dst.name}.{os.getpid()}.tmp")
+            staged.write_bytes(data)
+            os.replace(staged, dst)  # atomic: concurrent runs never load a partial file
+    except OSError as exc:
+        return f"the cache {lib.parent} cannot be written: {exc.strerror or exc}"
+    return None
 
 
 def find_compiler() -> str | None:
@@ -68,23 +106,19 @@ def compiled(fn: ca.Function, flags: tuple[str, ...] = DEFAULT_FLAGS) -> ca.Func
         code = src.read_bytes()
         key = hashlib.sha256(code + repr((flags, ca.__version__)).encode()).hexdigest()[:16]
         lib = cache_dir() / f"{fn.name()}-{key}.so"
-        if not lib.exists():
-            lib.parent.mkdir(parents=True, exist_ok=True)
-            tmp_lib = Path(tmp) / lib.name
-            cmd = [cc, "-shared", "-fPIC", *flags, str(src), "-o", str(tmp_lib), "-lm"]
-            try:
-                subprocess.run(cmd, check=True, capture_output=True, timeout=1800)
-            except (subprocess.CalledProcessError, subprocess.TimeoutExpired, OSError) as exc:
-                detail = (getattr(exc, "stderr", b"") or b"").decode(errors="replace")[:200]
-                warnings.warn(
-                    f"compiling {fn.name()} failed ({exc}; {detail}): evaluated uncompiled",
-                    stacklevel=2,
-                )
+        if not _verified(lib):  # missing, or corrupt: (re)built
+            problem = _build(cc, flags, src, lib, tmp)
+            if problem is None and not _verified(lib):
+                problem = f"the cached {lib} does not match its checksum"
+            if problem is not None:
+                warnings.warn(f"compiling {fn.name()} failed ({problem}): evaluated "
+                              "uncompiled", stacklevel=2)  # fmt: skip
                 return fn
-            staged = lib.with_suffix(f".{os.getpid()}.tmp")
-            shutil.copyfile(tmp_lib, staged)
-            os.replace(staged, lib)  # atomic: concurrent runs never load a partial file
-    return ca.external(fn.name(), str(lib))
+    try:
+        return ca.external(fn.name(), str(lib))
+    except RuntimeError as exc:
+        warnings.warn(f"loading {lib} failed ({exc}): evaluated uncompiled", stacklevel=2)
+        return fn
 
 
 class BufferedFunction:

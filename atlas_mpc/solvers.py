@@ -131,9 +131,13 @@ class NlpSolver:
             sol = self._solver(**args)
             stats = self._solver.stats()
             status = str(stats.get("return_status", "unknown"))
+            if status == "User_Requested_Stop":  # CasADi's way of passing on Ctrl-C
+                raise KeyboardInterrupt(status)
             success = bool(stats.get("success", False)) or status in _ACCEPTED
             iters = int(stats.get("iter_count", 0))
         except RuntimeError as exc:  # evaluation errors inside the solver
+            if "KeyboardInterrupt" in str(exc):  # Ctrl-C inside IPOPT ends the command
+                raise KeyboardInterrupt(str(exc)) from None
             elapsed = time.perf_counter() - t0
             n = pr.w.numel()
             return SolveResult(

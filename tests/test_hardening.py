@@ -693,3 +693,35 @@ def test_budget_is_the_wall_clock_and_a_misshapen_solution_is_a_fallback(monkeyp
     result = simulate(cfg, prof, ctrl)
     assert int(np.sum(result.fallback)) == 3
     assert run_metrics(result, cfg).violations == 0
+
+
+def test_a_degenerate_wheel_geometry_is_refused_with_its_figure():
+    """Drive directions 0/90/180°: wheel 2 carries nothing at rest although the symmetric
+    formula m·g/(3 cos α) passes; the controller refuses it naming the wheel and its
+    force (it used to run into 601 contact violations)."""
+    from atlas_mpc.errors import ConfigError
+    from atlas_mpc.jobs import make_controller
+
+    cfg = fast_config(6).replace("platform.beta_deg", [0.0, 90.0, 180.0])
+    for name in ("mpc", "lqr"):
+        with pytest.raises(ConfigError, match=r"wheel \d carries .* N at rest"):
+            make_controller(name, cfg)
+
+
+def test_an_interrupt_inside_the_solver_is_not_a_fallback(monkeypatch):
+    """CasADi reports Ctrl-C inside IPOPT as an exception naming KeyboardInterrupt: the
+    MPC passes it on (the command ends with exit 130) instead of counting a fallback."""
+    from helpers import inject_solver_fault, roll_step_profile
+
+    from atlas_mpc.controllers.mpc import MpcController
+
+    cfg = fast_config(6)
+    ctrl = MpcController(cfg)
+
+    def interrupted(_r):
+        raise RuntimeError("Error in Function::call for 'solver' [IpoptInterface] at "
+                           ".../casadi: KeyboardInterruptException")  # fmt: skip
+
+    inject_solver_fault(monkeypatch, ctrl, interrupted, {3})
+    with pytest.raises(KeyboardInterrupt):
+        simulate(cfg, roll_step_profile(duration=1.0, rate=0.5), ctrl)

@@ -24,7 +24,7 @@ from atlas_mpc.config import Config
 from atlas_mpc.controllers.base import ControlStep, PlatformState
 from atlas_mpc.controllers.safety import SafetyCheck
 from atlas_mpc.controllers.washout import WashoutFilter, body_rate
-from atlas_mpc.platform import AtlasPlatform
+from atlas_mpc.platform import AtlasPlatform, check_geometry
 from atlas_mpc.reference import ReferenceWindow
 from atlas_mpc.rotations import (
     quat_conjugate,
@@ -85,6 +85,7 @@ class LqrController:
     name = "lqr"
 
     def __init__(self, config: Config) -> None:
+        check_geometry(config.platform)  # refused before any work
         self.config = config
         self.model = AtlasPlatform(config.platform, config.mpc.kinematics)
         self.K, _ = lqr_gain(config)

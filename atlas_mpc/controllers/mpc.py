@@ -30,6 +30,7 @@ from atlas_mpc.config import Config
 from atlas_mpc.controllers.base import ControlStep, PlatformState
 from atlas_mpc.controllers.safety import SafeCommand, SafetyCheck
 from atlas_mpc.ocp import MpcProblem, build_problem, rest_state
+from atlas_mpc.platform import check_geometry
 from atlas_mpc.platform.gantry import lag_augmented
 from atlas_mpc.reference import ReferenceWindow
 from atlas_mpc.solvers import NlpSolver, RtiSolver, SolveResult, make_solver
@@ -171,6 +172,7 @@ class MpcController:
         problem: MpcProblem | None = None,
         solver: NlpSolver | RtiSolver | None = None,
     ) -> None:
+        check_geometry(config.platform)  # refused before any work
         self.config = config
         self.problem = problem or build_problem(config)
         self.solver = solver or make_solver(self.problem, config.solver)
@@ -341,6 +343,8 @@ class MpcController:
         try:
             return self.solver.solve(p, w0, self._lam_g, self._lam_w)
         except Exception as exc:
+            if "KeyboardInterrupt" in str(exc):  # an interrupt inside the solver is no fault
+                raise KeyboardInterrupt(str(exc)) from None
             return SolveResult(
                 w=np.asarray(w0, float),
                 lam_g=np.zeros(self.problem.g.numel()),

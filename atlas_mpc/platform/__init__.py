@@ -108,3 +108,43 @@ class AtlasPlatform:
         if np.any(r_h != 0.0):
             f = f + B.cross(alpha_B, r_h) + B.cross(omega_B, B.cross(omega_B, r_h))
         return f
+
+
+#: A Jacobian whose condition number exceeds this cannot render every rotation.
+MAX_JACOBIAN_CONDITION = 1e6
+
+
+def check_geometry(params: PlatformParams) -> None:
+    """Refuse a wheel geometry that cannot work (docs/design.md §4, §6), naming the figure:
+    a singular or ill-conditioned Jacobian (the wheels cannot turn the sphere about every
+    axis), or a wheel that carries less than ``normal_force_min`` at rest (the symmetric
+    ``m g/(3 cos α)`` hides a drive layout such as 0/90/180°).
+
+    Raises
+    ------
+    ConfigError
+    """
+    import math
+
+    from atlas_mpc.errors import ConfigError
+
+    model = AtlasPlatform(params)
+    J = model.geometry.jacobian_exact
+    cond = float(np.linalg.cond(J))
+    betas = ", ".join(f"{math.degrees(b):g}" for b in params.beta)
+    if not math.isfinite(cond) or cond > MAX_JACOBIAN_CONDITION:
+        raise ConfigError(
+            f"the wheel geometry is singular (Jacobian condition number {cond:.3g}): the "
+            "wheels cannot turn the sphere about every axis",
+            field="platform.beta_deg",
+            value=f"[{betas}]",
+        )
+    N0 = np.asarray(model.static_normal_forces(), float)
+    k = int(np.argmin(N0))
+    if not N0[k] >= params.normal_force_min:
+        raise ConfigError(
+            f"wheel {k + 1} carries {N0[k]:.1f} N at rest, below platform.normal_force_min "
+            f"= {params.normal_force_min:g} N (drive directions [{betas}] deg)",
+            field="platform.beta_deg",
+            value=f"[{betas}]",
+        )

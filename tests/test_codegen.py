@@ -1,0 +1,57 @@
+"""The compile cache (atlas_mpc.codegen): entries verified by checksum before loading."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from atlas_mpc import codegen
+
+
+@pytest.fixture
+def cache(tmp_path, monkeypatch):
+    if codegen.find_compiler() is None:
+        pytest.skip("no C compiler")
+    monkeypatch.setenv("ATLAS_MPC_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setenv("ATLAS_MPC_COMPILE", "1")
+    return tmp_path / "cache"
+
+
+def _fn():
+    x = ca.SX.sym("x", 2)
+    return ca.Function("atlas_test_fn", [x], [ca.sin(x) * 3.0])
+
+
+def test_a_truncated_cached_library_is_rebuilt_not_loaded(cache):
+    """A cached library cut to half its size (what crashed the process with SIGBUS) fails
+    its checksum, is rebuilt and then evaluates as the uncompiled function does."""
+    f = codegen.compiled(_fn())
+    (lib,) = cache.glob("*.so")
+    assert (lib.with_suffix(".sha256")).exists()
+    data = lib.read_bytes()
+    cut = lib.with_name("cut.tmp")  # a new file: the loaded library keeps its pages
+    cut.write_bytes(data[: len(data) // 2])
+    cut.replace(lib)
+    g = codegen.compiled(_fn())
+    x = np.array([0.3, -1.2])
+    np.testing.assert_allclose(np.ravel(g(x)), 3.0 * np.sin(x), rtol=1e-15)
+    np.testing.assert_allclose(np.ravel(f(x)), 3.0 * np.sin(x), rtol=1e-15)
+    assert lib.read_bytes() == data
+
+
+def test_an_unwritable_cache_runs_uncompiled_with_one_warning(tmp_path, monkeypatch):
+    """A cache path under a file cannot be created: one warning, and the function runs
+    uncompiled (no internal error); an empty ATLAS_MPC_CACHE is the user's cache, not
+    the current directory."""
+    if codegen.find_compiler() is None:
+        pytest.skip("no C compiler")
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    monkeypatch.setenv("ATLAS_MPC_CACHE", str(blocker / "cache"))
+    monkeypatch.setenv("ATLAS_MPC_COMPILE", "1")
+    with pytest.warns(UserWarning, match="cannot be written"):
+        f = codegen.compiled(_fn())
+    assert float(np.ravel(f(np.array([0.5, 0.0])))[0]) == pytest.approx(3.0 * np.sin(0.5))
+    monkeypatch.setenv("ATLAS_MPC_CACHE", "")
+    assert codegen.cache_dir().is_absolute() and codegen.cache_dir().name == "atlas_mpc"
