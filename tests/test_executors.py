@@ -29,11 +29,21 @@ def _cfg():
     return fast_config(6).replace("solver.compile", False)
 
 
-def _profiles(tmp_path: Path, n: int = 2) -> list[Path]:
+def _profiles(tmp_path: Path, n: int = 2, seconds: float | None = None) -> list[Path]:
+    """``n`` roll-step profile files (1.2 s, or ``seconds`` long)."""
+    from helpers import roll_step_profile
+
+    from atlas_mpc.profilegen.writer import write_profile_csv
+
     out = []
     for i in range(n):
-        p = roll_step_file(tmp_path / "in" / f"roll_{i}.csv")
-        out.append(p)
+        path = tmp_path / "in" / f"roll_{i}.csv"
+        if seconds is None:
+            out.append(roll_step_file(path))
+        else:
+            prof = roll_step_profile(duration=seconds, rate=0.5)
+            out.append(write_profile_csv(path, prof.t, prof.f_ref, prof.omega_ref,
+                                         {"source": "synthetic"}))  # fmt: skip
     return out
 
 
@@ -136,7 +146,7 @@ def test_batch_resumes_after_sigterm_without_recomputing_finished_profiles(tmp_p
     cfg_file = tmp_path / "fast.toml"
     cfg_file.write_text('[mpc]\ncontrol_period = 0.05\ndt = 0.05\nhorizon_steps = 6\n'
                         '[solver]\ncompile = false\n')  # fmt: skip
-    profs = [str(p) for p in _profiles(tmp_path, 6)]
+    profs = [str(p) for p in _profiles(tmp_path, 6, seconds=8.0)]
     args = ["batch", *profs, "--out", str(tmp_path / "b"), "--config", str(cfg_file),
             "--workers", "1"]  # fmt: skip
     proc = _cli(args)

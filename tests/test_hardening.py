@@ -228,7 +228,8 @@ def test_compare_into_a_directory_of_user_files_is_refused(tmp_path, capsys):
 @pytest.mark.slow
 def test_sigterm_during_compare_stops_the_workers_and_leaves_nothing(tmp_path):
     """SIGTERM to the `compare` parent ends the run (exit 143); its worker processes end
-    with it (nothing is written afterwards) and no partial output remains."""
+    with it (nothing is written afterwards) and no partial output remains: only the
+    resume store of the runs finished so far (`.cmp.resume`, for the rerun)."""
     paths = []
     for i in range(2):
         prof = roll_step_profile(duration=40.0, rate=0.5)
@@ -248,7 +249,10 @@ def test_sigterm_during_compare_stops_the_workers_and_leaves_nothing(tmp_path):
     code, err = terminate_after(["compare", *paths, "--out", str(out), "--workers", "2"], 8.0)
     assert code == 143, err
     time.sleep(3.0)  # a surviving worker would recreate its run directory by now
-    assert list((tmp_path / "res").iterdir()) == []
+    assert [p.name for p in (tmp_path / "res").iterdir()] == [".cmp.resume"]
+    before = sorted(p.name for p in (tmp_path / "res" / ".cmp.resume").iterdir())
+    time.sleep(2.0)
+    assert sorted(p.name for p in (tmp_path / "res" / ".cmp.resume").iterdir()) == before
 
 
 # ---------------------------------------------------------------------------
