@@ -496,31 +496,7 @@ def build_parser() -> argparse.ArgumentParser:
     _sanity_options(p)
     p.set_defaults(func=_cmd_cue)
 
-    p = sub.add_parser("compare", help="run every controller on every profile, with a report")
-    p.add_argument("profiles", nargs="+", help="profile CSV files or bundled names")
-    _frame_option(p)
-    p.add_argument("--config", metavar="FILE", help="TOML configuration file")
-    p.add_argument("--out", metavar="DIR", required=True, help="output directory")
-    _executor_options(p)
-    p.add_argument(
-        "--force",
-        action="store_true",
-        help="replace an earlier comparison found in --out (only that)",
-    )
-    _sanity_options(p, vehicle=False)
-    p.set_defaults(func=_cmd_compare)
-
-    p = sub.add_parser("batch", help="commands for many profiles, one run each, summary.csv")
-    p.add_argument("profiles", nargs="+", help="profile files, directories or bundled names")
-    _frame_option(p)
-    p.add_argument("--config", metavar="FILE", help="TOML configuration file")
-    p.add_argument("--controller", choices=CONTROLLERS, default="mpc")
-    p.add_argument("--preview", choices=PREVIEWS, help="reference preview (default: config)")
-    p.add_argument("--out", metavar="DIR", required=True, help="output directory")
-    _executor_options(p)
-    p.add_argument("--force", action="store_true", help="replace an earlier batch in --out")
-    _sanity_options(p, vehicle=False)
-    p.set_defaults(func=_cmd_batch)
+    _batch_parsers(sub, PREVIEWS, CONTROLLERS)
 
     p = sub.add_parser(
         "check", help="check profiles for physical consistency (exit 1 if one fails)"
@@ -578,6 +554,35 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_cmd_evaluate)
     return parser
+
+
+def _batch_parsers(sub, PREVIEWS, CONTROLLERS) -> None:
+    """``compare`` and ``batch``."""
+    p = sub.add_parser("compare", help="run every controller on every profile, with a report")
+    p.add_argument("profiles", nargs="+", help="profile CSV files or bundled names")
+    _frame_option(p)
+    p.add_argument("--config", metavar="FILE", help="TOML configuration file")
+    p.add_argument("--out", metavar="DIR", required=True, help="output directory")
+    _executor_options(p)
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="replace an earlier comparison found in --out (only that)",
+    )
+    _sanity_options(p, vehicle=False)
+    p.set_defaults(func=_cmd_compare)
+
+    p = sub.add_parser("batch", help="commands for many profiles, one run each, summary.csv")
+    p.add_argument("profiles", nargs="+", help="profile files, directories or bundled names")
+    _frame_option(p)
+    p.add_argument("--config", metavar="FILE", help="TOML configuration file")
+    p.add_argument("--controller", choices=CONTROLLERS, default="mpc")
+    p.add_argument("--preview", choices=PREVIEWS, help="reference preview (default: config)")
+    p.add_argument("--out", metavar="DIR", required=True, help="output directory")
+    _executor_options(p)
+    p.add_argument("--force", action="store_true", help="replace an earlier batch in --out")
+    _sanity_options(p, vehicle=False)
+    p.set_defaults(func=_cmd_batch)
 
 
 def _executor_options(p: argparse.ArgumentParser) -> None:

@@ -490,6 +490,41 @@ def is_omct_dir(d: Path) -> bool:
     return holds_only(d, "omct.json", allowed | {f"omct_{g}.png" for g in ROW_GROUPS})
 
 
+def _omct_meta(settings, cfg: Config, pts) -> dict:
+    """``omct.json``: the settings, the configuration and every point."""
+    from atlas_mpc import __version__
+    from atlas_mpc.omct import (
+        AMPLITUDES,
+        MEASURE_MIN_S,
+        MEASURE_PERIODS,
+        ROWS,
+        SETTLE_MIN_S,
+        SETTLE_PERIODS,
+        gain_unit,
+    )
+
+    return {
+        "atlas_mpc_version": __version__,
+        "settings": {
+            "controllers": list(settings.controllers),
+            "rows": {
+                r: {"input": ROWS[r][0], "output": ROWS[r][1], "gain_unit": gain_unit(r)}
+                for r in settings.rows
+            },
+            "frequencies_rad_s": list(settings.frequencies),
+            "preview": str(settings.preview),
+            "amplitudes": {
+                "angular_rate_rad_s": AMPLITUDES["w"],
+                "specific_force_m_s2": AMPLITUDES["f"],
+            },
+            "settle": {"periods": SETTLE_PERIODS, "min_s": SETTLE_MIN_S},
+            "measure": {"periods": MEASURE_PERIODS, "min_s": MEASURE_MIN_S},
+        },
+        "config": cfg.to_dict(),
+        "points": [p.to_dict() for p in pts],
+    }
+
+
 def omct(
     config: Config,
     settings,
@@ -511,14 +546,7 @@ def omct(
     from atlas_mpc import __version__
     from atlas_mpc.executors import ResumeStore, TaskFailure, executor, run_tasks, write_files
     from atlas_mpc.omct import (
-        AMPLITUDES,
-        MEASURE_MIN_S,
-        MEASURE_PERIODS,
         ROW_GROUPS,
-        ROWS,
-        SETTLE_MIN_S,
-        SETTLE_PERIODS,
-        gain_unit,
         omct_profile,
         write_table,
     )
@@ -551,26 +579,7 @@ def omct(
             for k in key_order:
                 write_files(tmp / "runs" / k, done[k].files)
         write_table(tmp / "omct.csv", pts)
-        meta = {
-            "atlas_mpc_version": __version__,
-            "settings": {
-                "controllers": list(settings.controllers),
-                "rows": {
-                    r: {"input": ROWS[r][0], "output": ROWS[r][1], "gain_unit": gain_unit(r)}
-                    for r in settings.rows
-                },
-                "frequencies_rad_s": list(settings.frequencies),
-                "preview": str(settings.preview),
-                "amplitudes": {
-                    "angular_rate_rad_s": AMPLITUDES["w"],
-                    "specific_force_m_s2": AMPLITUDES["f"],
-                },
-                "settle": {"periods": SETTLE_PERIODS, "min_s": SETTLE_MIN_S},
-                "measure": {"periods": MEASURE_PERIODS, "min_s": MEASURE_MIN_S},
-            },
-            "config": cfg.to_dict(),
-            "points": [p.to_dict() for p in pts],
-        }
+        meta = _omct_meta(settings, cfg, pts)
         (tmp / "omct.json").write_text(dumps_json(meta), encoding="utf-8")
         from matplotlib.backends.backend_agg import FigureCanvasAgg
 
