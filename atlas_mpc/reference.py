@@ -183,6 +183,8 @@ class OracleSource:
             raise AtlasMpcError("oracle samples must be uniformly spaced (resample first)")
         self._u = u
         self.end = float(t[-1])
+        self._offsets: np.ndarray | None = None
+        self._offset_steps: np.ndarray | None = None
 
     @classmethod
     def from_profile(cls, profile) -> OracleSource:
@@ -195,8 +197,28 @@ class OracleSource:
     def push(self, t: float, f: np.ndarray, omega: np.ndarray) -> None:
         pass
 
+    def _steps(self, offsets: np.ndarray) -> np.ndarray | None:
+        """``offsets`` in whole sample periods (None where they are not), cached for the
+        array a controller asks with every step."""
+        if offsets is not self._offsets:
+            s = offsets / self._dt
+            r = np.rint(s)
+            self._offsets = offsets
+            self._offset_steps = r.astype(np.intp) if np.all(np.abs(s - r) < GRID_SNAP) else None
+        return self._offset_steps
+
     def window(self, t: float, offsets: np.ndarray) -> ReferenceWindow:
         n = self._u.shape[0]
+        steps = self._steps(offsets)
+        k = (t - self._t0) / self._dt
+        if steps is not None and abs(k - round(k)) < GRID_SNAP:
+            first = round(k)
+            idx = first + steps
+            if first >= 0 and idx[-1] < n and idx[-1] - first == steps.size - 1:
+                u = self._u[first : first + steps.size]  # consecutive samples: a view
+            else:
+                u = self._u[np.clip(idx, 0, n - 1)]
+            return ReferenceWindow(t, offsets, u, known=True, end=self.end)
         pos = np.clip((t + offsets - self._t0) / self._dt, 0.0, n - 1)
         near = np.rint(pos)
         if np.all(np.abs(pos - near) < GRID_SNAP):

@@ -53,9 +53,10 @@ class PerceivedReference:
     :meth:`~atlas_mpc.perception.VestibularModel.states` does over a whole profile.
 
     * A known future (the oracle) is perceived sample by sample on the control grid:
-      the states over the window are kept and shifted one period per step, so each
-      step adds one sample (a window whose samples changed is recomputed from the first
-      change). Past the reference's end the perceived reference holds its last value.
+      the states over the window are kept in a ring moved on one period per step, so
+      each step adds one sample (a window whose samples changed is perceived again).
+      Past the reference's end the perceived reference holds its last value. (The
+      steady age is kept for predicted windows only: a known window is trusted whole.)
     * A predicted window (``hold``, ``decay``, a predictor) is taken at the nodes and
       held over each interval, with that interval's exact discretisation.
 
@@ -79,6 +80,8 @@ class PerceivedReference:
         self._X: np.ndarray | None = None  # known window: states (M, 12)
         self._Y: np.ndarray | None = None  # … perceived (M, 6)
         self._U: np.ndarray | None = None  # … and the samples (M, 6)
+        self._h = 0  # the slot of this step's sample
+        self._ring = np.zeros(0, dtype=np.intp)  # slot numbers twice over
         self._past = np.zeros((self._lag + 1, 6))  # ring of the last lag + 1 first samples
         self._count = 0
         self.steady_age = 0.0  # [s]
@@ -105,32 +108,43 @@ class PerceivedReference:
         """``(ŷ_ref (N+1, 6), ω_ref (N+1, 3))`` at the nodes for this step's window
         (asked at :attr:`offsets`)."""
         u = win.u
-        self._advance(u[0].copy())
-        if win.known:
-            y = self._known(u)
+        if win.known:  # the state comes with the window's buffer; no steady age needed
+            slots = self._known(u)
             n_end = np.inf if not np.isfinite(win.end) else round((win.end - win.t) / self.dt)
             idx = np.minimum(self.nodes, max(0, n_end))
-            return y[idx], u[idx, 3:6]
+            return self._Y[slots[idx]], u[idx, 3:6]
+        self._advance(u[0].copy())
         return self._predicted(u[self.nodes])
 
     def _known(self, u: np.ndarray) -> np.ndarray:
-        """Perceived samples (M, 6) of a known window, shifted from the last step's."""
+        """Perceive a known window: its states and perceived samples are kept in rings of
+        M slots, moved on one slot a step (one new sample each); a window whose samples
+        differ from the kept ones is perceived again from this step's state. Returns the
+        slots of the window's samples, in time order."""
         vest = self.vest
         M = u.shape[0]
-        X, Y, U = self._X, self._Y, self._U
-        if X is not None and X.shape[0] == M and np.array_equal(U[1:], u[:-1]):
-            last = vest.A @ X[-1] + vest.B @ U[-1]
-            X[:-1], Y[:-1] = X[1:], Y[1:]
-            X[-1], Y[-1] = last, vest.C @ last + vest.D @ u[-1]
-            U[:] = u
-            return Y
-        X, Y = np.empty((M, self._x.size)), np.empty((M, 6))
-        x = self._x
+        X, U, h = self._X, self._U, self._h
+        if X is not None and X.shape[0] == M:
+            nxt = (h + 1) % M
+            order = self._ring[nxt : nxt + M]  # slots from this step on
+            if np.array_equal(U[order[:-1]], u[:-1]):
+                last = order[-2]  # the last sample kept (time t + (M − 2) periods)
+                X[h] = vest.A @ X[last] + vest.B @ U[last]
+                U[h] = u[-1]
+                self._Y[h] = vest.C @ X[h] + vest.D @ u[-1]
+                self._h, self._x, self._u_prev = nxt, X[nxt], u[0]
+                return order
+            x = X[nxt]  # this step's state, from the kept one
+        else:
+            x = vest.steady_state(u[0]) if self._x is None else self._x
+        X, Y = np.empty((M, x.size)), np.empty((M, 6))
         for i in range(M):
             X[i], Y[i] = x, vest.C @ x + vest.D @ u[i]
             x = vest.A @ x + vest.B @ u[i]
-        self._X, self._Y, self._U = X, Y, u.copy()
-        return Y
+        self._X, self._Y, self._U, self._h = X, Y, np.array(u, dtype=float), 0
+        self._ring = np.concatenate([np.arange(M), np.arange(M)])
+        self._x, self._u_prev = X[0], u[0]
+        return self._ring[:M]
 
     def _predicted(self, u_seq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """A prediction at the nodes, each held over its interval."""
