@@ -188,3 +188,63 @@ def format_bench(out: dict) -> str:
                     "after start-up"
                 )
     return "\n".join(lines)
+
+
+#: The per-step figures compared side by side, with their labels.
+COMPARED = (("p50_ms", "p50"), ("p95_ms", "p95"), ("p99_ms", "p99"), ("max_ms", "max"),
+            ("E", "E"))  # fmt: skip
+BREAKDOWN = (("qp_data_ms_p50", "QP data"), ("condense_ms_p50", "condensing"),
+             ("qp_solve_ms_p50", "QP solve"), ("other_ms_p50", "rest of the step"))  # fmt: skip
+
+
+def bench_json(out: dict) -> dict:
+    """:func:`bench`'s result as plain data (rows as dicts), dated, for a file."""
+    import dataclasses
+    import datetime
+
+    rows = [r if isinstance(r, dict) else dataclasses.asdict(r) for r in out["rows"]]
+    return {**out, "rows": rows, "date": out.get("date") or datetime.date.today().isoformat()}
+
+
+def load_bench(path) -> dict:
+    """A recorded bench result (``atlas-mpc bench --json`` or ``--save``).
+
+    Raises
+    ------
+    AtlasMpcError
+        The file cannot be read or is no bench result, naming it.
+    """
+    import json
+    from pathlib import Path
+
+    from atlas_mpc.errors import AtlasMpcError
+
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+        for r in data["rows"]:
+            float(r["p50_ms"]), str(r["preset"])
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise AtlasMpcError(f"{path}: not a bench result ({exc})") from None
+    return data
+
+
+def format_comparison(old: dict, new: dict) -> str:
+    """A recorded bench result beside a new one: each preset's step times, E and the
+    real-time step's parts, with the ratio new / old."""
+    old = {**old, "rows": {r["preset"]: r for r in bench_json(old)["rows"]}}
+    new = {**new, "rows": {r["preset"]: r for r in bench_json(new)["rows"]}}
+    lines = [f"recorded: {old.get('date', '?')} {old.get('profile', '')}",
+             f"new:      {new.get('date', '?')} {new.get('profile', '')}",
+             f"{'preset':<10}{'figure':<18}{'recorded':>12}{'new':>12}{'new/rec':>10}"]  # fmt: skip
+    for preset, r_new in new["rows"].items():
+        r_old = old["rows"].get(preset)
+        if r_old is None:
+            lines.append(f"{preset:<10}(not in the recorded result)")
+            continue
+        pairs = [(lab, r_old[k], r_new[k]) for k, lab in COMPARED]
+        b_old, b_new = r_old.get("breakdown") or {}, r_new.get("breakdown") or {}
+        pairs += [(lab, b_old[k], b_new[k]) for k, lab in BREAKDOWN if k in b_old and k in b_new]
+        for lab, a, b in pairs:
+            ratio = f"{b / a:9.2f}x" if a else f"{'-':>10}"
+            lines.append(f"{preset:<10}{lab:<18}{a:12.4g}{b:12.4g}{ratio}")
+    return "\n".join(lines)

@@ -276,21 +276,38 @@ def _cmd_profiles(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    import dataclasses
 
-    from atlas_mpc.bench import BENCH_PROFILE, bench, format_bench
+    from atlas_mpc.bench import (
+        BENCH_PROFILE,
+        bench,
+        bench_json,
+        format_bench,
+        format_comparison,
+        load_bench,
+    )
     from atlas_mpc.config import load_config
 
+    recorded = load_bench(args.compare_to) if args.compare_to else None  # before the work
     out = bench(
         load_config(args.config),
         presets=args.presets,
         profile_path=args.profile or BENCH_PROFILE,
         progress=lambda preset: print(f"bench: running {preset} ...", file=sys.stderr),
     )
+    data = bench_json(out)
+    if args.save:
+        from atlas_mpc.outputs import dumps_json
+
+        path = Path(args.save)
+        if path.exists() and not args.force:
+            raise AtlasMpcError(f"{path}: exists (use --force to replace it)")
+        path.write_text(dumps_json(data), encoding="utf-8")
     if args.json:
-        print(json.dumps({**out, "rows": [dataclasses.asdict(r) for r in out["rows"]]}, indent=2))
+        print(json.dumps(data, indent=2, allow_nan=False, default=str))
     else:
         print(format_bench(out))
+    if recorded is not None:
+        print(format_comparison(recorded, data))
     return 0
 
 
@@ -518,6 +535,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--presets", nargs="+", help="presets to run (default: all, and do-mpc if installed)"
     )
+    p.add_argument("--compare-to", metavar="FILE",
+                   help="print a recorded result (--json/--save) beside this one")  # fmt: skip
+    p.add_argument("--save", metavar="FILE", help="also write this result, dated, as JSON")
+    p.add_argument("--force", action="store_true", help="replace an existing --save file")
     p.set_defaults(func=_cmd_bench)
 
     from atlas_mpc.tuning.pareto import RULES

@@ -137,3 +137,26 @@ def test_example_tuning_script_runs_and_each_weight_helps_its_channel(capsys):
     assert "| default |" in capsys.readouterr().out
     assert table["force x2"]["synthetic_step_fx"] < table["default"]["synthetic_step_fx"]
     assert table["rotation x2"]["synthetic_step_wx"] < table["default"]["synthetic_step_wx"]
+
+
+def test_bench_comparison_puts_a_recorded_result_beside_a_new_one(tmp_path):
+    """format_comparison prints each preset's figures, recorded and new, with the ratio
+    new / recorded (here 2 ms against 1 ms: 2.00x); a file that is no bench result is
+    refused by name."""
+    import json
+
+    from atlas_mpc.bench import format_comparison, load_bench
+    from atlas_mpc.errors import AtlasMpcError
+
+    def result(p50, qp):
+        row = {"preset": "rti", "p50_ms": p50, "p95_ms": p50, "p99_ms": p50, "max_ms": p50,
+               "E": 17.0, "breakdown": {"qp_data_ms_p50": qp}}  # fmt: skip
+        return {"date": "2026-12-17", "profile": "f16", "rows": [row]}
+
+    path = tmp_path / "old.json"
+    path.write_text(json.dumps(result(1.0, 0.2)))
+    text = format_comparison(load_bench(path), result(2.0, 0.1))
+    assert "rti       p50" in text and "2.00x" in text and "0.50x" in text
+    (tmp_path / "bad.json").write_text("{}")
+    with pytest.raises(AtlasMpcError, match=r"bad\.json: not a bench result"):
+        load_bench(tmp_path / "bad.json")
