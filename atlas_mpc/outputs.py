@@ -130,6 +130,10 @@ def check_output_dir(
     if os.path.lexists(p):
         if p.is_symlink() and not p.exists():
             raise OutputError("is a dangling symbolic link; choose another directory", path=str(p))
+        if p.is_symlink():  # written into the link's directory: the link stays a link
+            p = p.resolve()
+        if p.is_dir():
+            _refuse_unreplaceable(p)
         if not p.is_dir():
             raise OutputError(
                 "exists and is not a directory; it is left untouched (choose another --out)",
@@ -161,6 +165,21 @@ def check_output_dir(
     if not os.access(parent, os.W_OK | os.X_OK):
         raise OutputError(f"cannot create it: {parent} is not writable", path=str(p))
     return p
+
+
+def _refuse_unreplaceable(p: Path) -> None:
+    """An output directory is published by renaming onto it: refuse, before any work, a
+    mount point (the rename fails) and the current directory or one above it (renaming
+    it away would pull the directory out from under the shell)."""
+    if os.path.ismount(p):
+        raise OutputError("is a mount point; choose a directory inside it", path=str(p))
+    here = Path.cwd().resolve()
+    target = p.resolve()
+    if target == here or target in here.parents:
+        raise OutputError(
+            "is the current directory or holds it; choose a new directory (e.g. ./out)",
+            path=str(p),
+        )
 
 
 def clean_stale(parent: Path, name: str) -> None:

@@ -668,21 +668,22 @@ def test_contact_scaling_keeps_the_gantry_brake(monkeypatch):
 
 
 def test_budget_is_the_wall_clock_and_a_misshapen_solution_is_a_fallback(monkeypatch):
-    """A solver that takes 30 ms but reports 0.1 ms is over a 10 ms budget (the wall
-    clock decides, not the solver's report); a solution vector of the wrong length is a
-    counted fallback, not an IndexError. Both commands pass the safety layer."""
+    """A solver that takes 150 ms but reports 0.1 ms is over a 50 ms budget (the wall
+    clock decides, not the solver's report; the budget is far above a loaded machine's
+    step); a solution vector of the wrong length is a counted fallback, not an
+    IndexError. Both commands pass the safety layer."""
     import time
 
     from helpers import inject_solver_fault, roll_step_profile
 
     from atlas_mpc.controllers.mpc import MpcController
 
-    cfg = fast_config(8).replace("solver.time_budget_ms", 10.0)
+    cfg = fast_config(8).replace("solver.time_budget_ms", 50.0)
     prof = roll_step_profile(duration=1.5, rate=0.5)
     ctrl = MpcController(cfg)
 
     def slow_but_reports_fast(r):
-        time.sleep(0.03)
+        time.sleep(0.15)
         return dataclasses.replace(r, solve_time_s=1e-4)
 
     inject_solver_fault(monkeypatch, ctrl, slow_but_reports_fast, calls={3, 4})
@@ -729,3 +730,29 @@ def test_an_interrupt_inside_the_solver_is_not_a_fallback(monkeypatch):
     inject_solver_fault(monkeypatch, ctrl, interrupted, {3})
     with pytest.raises(KeyboardInterrupt):
         simulate(cfg, roll_step_profile(duration=1.0, rate=0.5), ctrl)
+
+
+def test_output_paths_that_cannot_be_published_are_refused_before_the_run(tmp_path, monkeypatch):
+    """`.` (an empty current directory) and a mount point are refused by check_output_dir,
+    before any work; a symlinked --out is written into the directory it points to and
+    stays a symlink."""
+    from atlas_mpc.errors import OutputError
+    from atlas_mpc.outputs import check_output_dir, staged_dir
+
+    def never(_d):
+        return False
+
+    here = tmp_path / "empty"
+    here.mkdir()
+    monkeypatch.chdir(here)
+    with pytest.raises(OutputError, match="current directory"):
+        check_output_dir(".", is_previous=never)
+    with pytest.raises(OutputError, match="mount point"):
+        check_output_dir("/", is_previous=never)
+    target = tmp_path / "target"
+    target.mkdir()
+    link = tmp_path / "link"
+    link.symlink_to(target)
+    with staged_dir(link, force=False, is_previous=never) as d:
+        (d / "run.json").write_text("{}")
+    assert link.is_symlink() and (target / "run.json").exists()
