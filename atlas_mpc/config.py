@@ -345,6 +345,8 @@ class Preview(enum.StrEnum):
     # the current reference decaying toward the profile's initial state with time
     # constant ``mpc.preview_decay_time`` (also real-time; suits oscillatory manoeuvres)
     DECAY = "decay"
+    # the current trend extrapolated and damped (atlas_mpc.reference.PredictSource)
+    PREDICT = "predict"
 
 
 @dataclass(frozen=True)
@@ -400,6 +402,8 @@ class MpcParams:
     horizon_steps: int = 16  # N, the number of shooting intervals
     preview: Preview = Preview.ORACLE
     preview_decay_time: float = 0.3  # [s] time constant of the ``decay`` preview
+    predict_window: float = 0.1  # [s] the ``predict`` preview's trend fit over the past
+    predict_time: float = 0.3  # [s] … and how long the trend goes on (its damping)
     # [s] with a predicted window (hold, decay) the tracking weights fade as exp(−t/τ) over
     # the horizon, τ = this + the time the reference has been steady (controllers.mpc);
     # inf: the prediction is trusted as the future itself
@@ -474,13 +478,17 @@ class MpcParams:
             object.__setattr__(self, "preview", Preview(self.preview))
         except ValueError:
             raise ConfigError(
-                "must be 'oracle', 'hold' or 'decay'", field=p + "preview", value=self.preview
+                "must be 'oracle', 'hold', 'decay' or 'predict'",
+                field=p + "preview",
+                value=self.preview,
             ) from None
         object.__setattr__(
             self,
             "preview_decay_time",
             _finite_positive(p + "preview_decay_time", self.preview_decay_time),
         )
+        for name in ("predict_window", "predict_time"):
+            object.__setattr__(self, name, _finite_positive(p + name, getattr(self, name)))
         tc = self.preview_confidence_time
         if isinstance(tc, bool) or not isinstance(tc, int | float) or not tc > 0:
             raise ConfigError(

@@ -14,6 +14,8 @@ Kinds (:data:`SOURCES`):
 * ``hold`` (:class:`HoldSource`): the latest sample held (what a live loop knows).
 * ``decay`` (:class:`DecaySource`): the latest sample decaying toward the first one
   received (the vehicle's rest) with a time constant.
+* ``predict`` (:class:`PredictSource`): the latest sample with its recent trend
+  extrapolated and damped.
 
 Causal sources answer from the samples pushed so far and nothing else, so an offline run
 that pushes a profile sample by sample computes exactly what a live loop would. A
@@ -30,7 +32,7 @@ import numpy as np
 from atlas_mpc.errors import AtlasMpcError
 
 #: The source kinds, as named by ``mpc.preview``.
-SOURCES = ("oracle", "hold", "decay")
+SOURCES = ("oracle", "hold", "decay", "predict")
 #: Query times this close to a sample [in sample periods] take that sample exactly.
 GRID_SNAP = 1e-6
 
@@ -155,6 +157,50 @@ class DecaySource(_Latest):
         return ReferenceWindow(t, offsets, self._first + (u - self._first) * fade, age=age)
 
 
+class PredictSource(_Latest):
+    """The current trend, extrapolated and damped: per channel, the slope ``ṡ`` of a
+    least-squares line through the samples of the last ``window`` seconds, and
+
+        u(s) = u_latest + ṡ τ (1 − exp(−(age + s)/τ)),   τ = ``time``,
+
+    so the reference goes on as it is going for about ``τ`` and then levels off (an onset
+    predicted to its plateau). Causal: it uses the samples pushed so far only."""
+
+    kind = "predict"
+
+    def __init__(self, window: float, time: float) -> None:
+        for name, v in (("window", window), ("time", time)):
+            if not (np.isfinite(v) and v > 0):
+                raise AtlasMpcError(f"predict {name} must be finite and > 0 s, got {v!r}")
+        self.fit_window, self.time = float(window), float(time)
+        super().__init__()
+
+    def reset(self) -> None:
+        super().reset()
+        self._hist: list[tuple[float, np.ndarray]] = []
+
+    def push(self, t: float, f: np.ndarray, omega: np.ndarray) -> None:
+        super().push(t, f, omega)
+        self._hist.append((self._t_latest, self._latest))
+        while self._hist and self._hist[0][0] < self._t_latest - self.fit_window - 1e-12:
+            self._hist.pop(0)
+
+    def slope(self) -> np.ndarray:
+        """The trend of each channel [per second] over the fit window (0 with one
+        sample)."""
+        if len(self._hist) < 2:
+            return np.zeros(6)
+        t = np.array([h[0] for h in self._hist])
+        u = np.array([h[1] for h in self._hist])
+        tc = t - t.mean()
+        return (tc @ (u - u.mean(axis=0))) / float(tc @ tc)
+
+    def window(self, t: float, offsets: np.ndarray) -> ReferenceWindow:
+        u, age = self._require(t)
+        grow = self.time * (1.0 - np.exp(-(offsets + age) / self.time))[:, None]
+        return ReferenceWindow(t, offsets, u + self.slope() * grow, age=age)
+
+
 class OracleSource:
     """A whole profile's reference, future included (offline generation).
 
@@ -231,9 +277,17 @@ class OracleSource:
         return ReferenceWindow(t, offsets, u, known=True, end=self.end)
 
 
-def make_source(kind: str, profile=None, *, decay_time: float = 0.3) -> ReferenceSource:
+def make_source(
+    kind: str,
+    profile=None,
+    *,
+    decay_time: float = 0.3,
+    predict_window: float = 0.1,
+    predict_time: float = 0.3,
+) -> ReferenceSource:
     """A source of kind ``kind`` (:data:`SOURCES`); ``oracle`` needs the whole
-    ``profile`` (on a uniform grid), ``decay`` its time constant [s]."""
+    ``profile`` (on a uniform grid), ``decay`` its time constant [s], ``predict`` its
+    fit window and trend time [s]."""
     kind = str(kind)
     if kind == "oracle":
         if profile is None:
@@ -243,9 +297,13 @@ def make_source(kind: str, profile=None, *, decay_time: float = 0.3) -> Referenc
         return HoldSource()
     if kind == "decay":
         return DecaySource(decay_time)
+    if kind == "predict":
+        return PredictSource(predict_window, predict_time)
     raise AtlasMpcError(f"unknown reference source {kind!r}; available: {', '.join(SOURCES)}")
 
 
 def source_for(config, profile=None) -> ReferenceSource:
     """The source ``config.mpc.preview`` names (``profile`` for the oracle)."""
-    return make_source(config.mpc.preview, profile, decay_time=config.mpc.preview_decay_time)
+    m = config.mpc
+    return make_source(m.preview, profile, decay_time=m.preview_decay_time,
+                       predict_window=m.predict_window, predict_time=m.predict_time)  # fmt: skip

@@ -14,7 +14,13 @@ from atlas_mpc.controllers.lqr import LqrController
 from atlas_mpc.controllers.mpc import MpcController
 from atlas_mpc.errors import AtlasMpcError
 from atlas_mpc.profiles import Profile
-from atlas_mpc.reference import DecaySource, HoldSource, OracleSource, make_source
+from atlas_mpc.reference import (
+    DecaySource,
+    HoldSource,
+    OracleSource,
+    PredictSource,
+    make_source,
+)
 from atlas_mpc.simulation import simulate
 
 G = 9.80665
@@ -52,6 +58,22 @@ def test_decay_is_the_closed_form_exponential_toward_the_first_sample():
     np.testing.assert_allclose(w.f[:, 0], expected, rtol=1e-12)
 
 
+def test_predict_extrapolates_a_ramp_and_levels_off():
+    """predict on a ramp of 2 /s: the fitted slope is the ramp's (a least-squares line
+    through exact samples), and u(s) = u + 2 τ (1 − e^{−s/τ}), to rounding."""
+    tau = 0.3
+    s = PredictSource(window=0.1, time=tau)
+    for k in range(20):
+        t = 0.01 * k
+        s.push(t, [2.0 * t, 0.0, G], [0.0, 0.0, 0.0])
+    np.testing.assert_allclose(s.slope()[0], 2.0, rtol=1e-9)
+    offsets = np.array([0.0, 0.1, 1.0, 10.0])
+    w = s.window(0.19, offsets)
+    expected = 2.0 * 0.19 + 2.0 * tau * (1 - np.exp(-offsets / tau))
+    np.testing.assert_allclose(w.f[:, 0], expected, rtol=1e-9)
+    np.testing.assert_allclose(w.f[:, 2], G, rtol=1e-12)
+
+
 def test_oracle_takes_grid_samples_exactly_interpolates_between_and_holds_past_the_end():
     """oracle: times on the grid give the samples exactly, between them linear
     interpolation, past the end the last sample (and the window says where it ends)."""
@@ -82,7 +104,7 @@ def test_a_causal_source_refuses_bad_samples_by_name(push, match):
 
 
 def test_unknown_kind_and_oracle_without_profile_are_refused():
-    with pytest.raises(AtlasMpcError, match="available: oracle, hold, decay"):
+    with pytest.raises(AtlasMpcError, match="available: oracle, hold, decay, predict"):
         make_source("psychic")
     with pytest.raises(AtlasMpcError, match="whole profile"):
         make_source("oracle")
@@ -100,7 +122,7 @@ def _forked_profiles(n: int, dt: float, fork: int) -> tuple[Profile, Profile]:
     return Profile(t=t, f_ref=f, omega_ref=w), Profile(t=t, f_ref=f2, omega_ref=w2)
 
 
-@pytest.mark.parametrize("kind", ["hold", "decay", "oracle"])
+@pytest.mark.parametrize("kind", ["hold", "decay", "predict", "oracle"])
 @pytest.mark.parametrize("name", ["mpc", "lqr"])
 def test_causal_sources_commands_up_to_t_do_not_depend_on_the_future(kind, name):
     """Two profiles that agree up to t_c and differ after it: with a causal source
