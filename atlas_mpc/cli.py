@@ -704,7 +704,19 @@ class Terminated(KeyboardInterrupt):
 
 
 def _on_sigterm(signum, _frame) -> None:
-    raise Terminated(signum)
+    from atlas_mpc.process import request_stop
+
+    exc = Terminated(signum)
+    request_stop(exc)  # raised again at the next safe point if a library swallows it
+    raise exc
+
+
+def _on_sigint(signum, _frame) -> None:
+    from atlas_mpc.process import request_stop
+
+    exc = KeyboardInterrupt()
+    request_stop(exc)
+    raise exc
 
 
 def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
@@ -731,8 +743,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     warnings.showwarning = _show_warning
     try:
         previous = signal.signal(signal.SIGTERM, _on_sigterm)
+        previous_int = signal.signal(signal.SIGINT, _on_sigint)
     except ValueError:  # not the main thread (embedded use)
-        previous = None
+        previous = previous_int = None
     try:
         return args.func(args)
     except AtlasMpcError as exc:
@@ -766,6 +779,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         warnings.showwarning = shown
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+            signal.signal(signal.SIGINT, previous_int)
 
 
 if __name__ == "__main__":  # pragma: no cover

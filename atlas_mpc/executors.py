@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from atlas_mpc.errors import AtlasMpcError
+from atlas_mpc.process import check_stop
 
 #: Seconds between progress lines when the output is not a terminal.
 LOG_EVERY_S = 10.0
@@ -351,6 +352,7 @@ def run_tasks(
                 progress(failed=isinstance(results[key], TaskFailure), resumed=True)
     todo = {k: v for k, v in tasks.items() if k not in results}
     for key, res in ex.run(fn, todo) if todo else ():
+        check_stop()  # an interrupt swallowed inside the task: the result is not kept
         results[key] = res
         if store is not None:
             store.save(key, res)

@@ -46,3 +46,23 @@ def _keep_temporaries_on_the_heap() -> bool:
     mallopt(M_TRIM_THRESHOLD, 256 << 20)
     mallopt(M_TOP_PAD, 64 << 20)
     return True
+
+
+#: An interrupt the CLI's signal handler raised, kept in case a library swallowed it
+#: (CasADi's wrappers drop an exception raised by a handler inside one of their calls).
+_pending_stop: BaseException | None = None
+
+
+def request_stop(exc: BaseException) -> None:
+    """Record an interrupt (the CLI's SIGINT/SIGTERM handlers); :func:`check_stop`
+    raises it again at the next safe point."""
+    global _pending_stop
+    _pending_stop = exc
+
+
+def check_stop() -> None:
+    """Raise the recorded interrupt, if any (called between control periods and between
+    tasks). Without a recorded one it does nothing: a library user's process is
+    untouched."""
+    if _pending_stop is not None:
+        raise _pending_stop

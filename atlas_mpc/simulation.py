@@ -34,6 +34,7 @@ from atlas_mpc.layout import PLANT_STATE
 from atlas_mpc.platform import AtlasPlatform
 from atlas_mpc.platform.contact import normal_force_map
 from atlas_mpc.platform.gantry import lag_derivative
+from atlas_mpc.process import check_stop
 from atlas_mpc.profiles import Profile
 from atlas_mpc.reference import ReferenceSource, source_for
 from atlas_mpc.rotations import quat_to_rotation
@@ -437,6 +438,7 @@ def simulate(
             if progress is not None:
                 progress(k + 1, n)
             collect(k)
+            check_stop()  # an interrupt a library call swallowed ends the run here
     return rec.result(
         profile.t, profile.f_ref, profile.omega_ref, controller.name, dt, controller.settings()
     )
