@@ -96,8 +96,14 @@ def bench(
     progress: Callable[[str], None] | None = None,
 ) -> dict:
     """Run every preset; returns ``{"machine": …, "profile": …, "rows": [BenchRow…]}``."""
+    from atlas_mpc.errors import AtlasMpcError
+
     config = config or Config()
-    presets = list(dict.fromkeys(["ipopt", *(presets or available_presets())]))  # IPOPT first
+    known = available_presets()
+    bad = [p for p in presets or () if p not in known]
+    if bad:  # refused before any preset runs
+        raise AtlasMpcError(f"unknown bench preset {bad[0]!r}; available: {', '.join(known)}")
+    presets = list(dict.fromkeys(["ipopt", *(presets or known)]))  # IPOPT first
     rows, ref = [], None
     for preset in presets:
         if progress:

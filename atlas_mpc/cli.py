@@ -385,11 +385,21 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
 def _float_list(text: str) -> tuple[float, ...]:
     try:
-        return tuple(float(x) for x in text.split(",") if x.strip())
+        values = tuple(float(x) for x in text.split(",") if x.strip())
     except ValueError:
         raise argparse.ArgumentTypeError(
             f"not a comma-separated list of numbers: {text!r}"
         ) from None
+    if not values:  # an empty list is a mistake, not "everything"
+        raise argparse.ArgumentTypeError("an empty list; leave the option out for the default")
+    return values
+
+
+def _rows(text: str) -> tuple[str, ...]:
+    rows = tuple(r.strip() for r in text.split(",") if r.strip())
+    if not rows:
+        raise AtlasMpcError("--rows: an empty list; leave the option out for every row")
+    return rows
 
 
 def _cmd_omct(args: argparse.Namespace) -> int:
@@ -401,9 +411,7 @@ def _cmd_omct(args: argparse.Namespace) -> int:
 
     settings = OmctSettings(
         controllers=tuple(args.controller or CONTROLLERS),
-        rows=tuple(r.strip() for r in args.rows.split(",") if r.strip())
-        if args.rows
-        else tuple(ROWS),
+        rows=_rows(args.rows) if args.rows is not None else tuple(ROWS),
         frequencies=args.frequencies or DEFAULT_FREQUENCIES,
         preview=args.preview,
         workers=args.workers,

@@ -189,3 +189,19 @@ def test_tune_with_missing_config_names_the_file(capsys, tmp_path):
     args = ["tune", "--space", str(space), "--profiles", "x.csv", "--out", str(tmp_path / "o")]
     assert main([*args, "--config", missing]) == 2
     assert "nope.toml" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "argv, text",
+    [
+        (["bench", "--presets", "bogus"], "unknown bench preset 'bogus'"),
+        (["omct", "--rows", "", "--out", "x"], "--rows: an empty list"),
+        (["omct", "--frequencies", "", "--out", "x"], "an empty list"),
+    ],
+)
+def test_empty_lists_and_unknown_presets_are_refused_before_any_work(argv, text, tmp_path):
+    """An empty --rows or --frequencies is a mistake, not "everything"; an unknown bench
+    preset is refused before IPOPT runs: exit 2 and a message naming it, within seconds."""
+    r = subprocess.run([sys.executable, "-m", "atlas_mpc.cli", *argv], capture_output=True,
+                       text=True, timeout=60, cwd=tmp_path)  # fmt: skip
+    assert r.returncode == 2 and text in r.stderr
