@@ -407,7 +407,13 @@ def _cmd_omct(args: argparse.Namespace) -> int:
     from atlas_mpc.controllers import CONTROLLERS
     from atlas_mpc.executors import ProgressReport
     from atlas_mpc.jobs import omct
-    from atlas_mpc.omct import DEFAULT_FREQUENCIES, ROWS, OmctSettings
+    from atlas_mpc.omct import (
+        DEFAULT_FREQUENCIES,
+        ROWS,
+        OmctSettings,
+        read_amplitudes,
+        read_boundaries,
+    )
 
     settings = OmctSettings(
         controllers=tuple(args.controller or CONTROLLERS),
@@ -416,6 +422,8 @@ def _cmd_omct(args: argparse.Namespace) -> int:
         preview=args.preview,
         workers=args.workers,
         keep_runs=args.keep_runs,
+        amplitudes=read_amplitudes(args.amplitudes) if args.amplitudes else {},
+        boundaries=read_boundaries(args.boundaries) if args.boundaries else {},
     )
     out = omct(
         load_config(args.config),
@@ -482,6 +490,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _executor_options(p)
     p.add_argument("--keep-runs", action="store_true", help="keep every point's run directory")
+    p.add_argument("--amplitudes", metavar="FILE",
+                   help="input amplitudes: CSV row,omega_rad_s,amplitude (SI units)")  # fmt: skip
+    p.add_argument("--boundaries", metavar="FILE",
+                   help="fidelity bands: CSV row,omega_rad_s,gain_min,gain_max,"
+                   "phase_min_deg,phase_max_deg")  # fmt: skip
     p.add_argument("--out", metavar="DIR", required=True, help="output directory")
     p.add_argument(
         "--force", action="store_true", help="replace an earlier OMCT result found in --out"

@@ -456,13 +456,15 @@ def omct_point(
     row: str,
     omega: float,
     run_dir: str | Path | None = None,
+    amplitude: float | None = None,
 ):
     """One objective-motion-cueing-test point (:mod:`atlas_mpc.omct`): the closed loop of
-    ``controller`` on the row's sinusoid at ``omega`` [rad/s], measured; with ``run_dir``
-    its run directory is written too."""
+    ``controller`` on the row's sinusoid at ``omega`` [rad/s] (``amplitude`` in the
+    input's SI unit; None: the default), measured; with ``run_dir`` its run directory is
+    written too."""
     from atlas_mpc.omct import measure_point, omct_profile
 
-    prof = omct_profile(row, omega, config.mpc.control_period)
+    prof = omct_profile(row, omega, config.mpc.control_period, amplitude)
     result = closed_loop(config, prof, controller)
     metrics = run_metrics(result, config)
     if run_dir is not None:
@@ -474,9 +476,9 @@ def _omct_task(task: tuple):
     """Task: one OMCT point; the point and (``keep``) its run directory's files."""
     from atlas_mpc.executors import TaskOutput, directory_bytes
 
-    cfg, controller, row, omega, keep = task
+    cfg, controller, row, omega, keep, amplitude = task
     value, files = directory_bytes(
-        lambda d: omct_point(cfg, controller, row, omega, d if keep else None)
+        lambda d: omct_point(cfg, controller, row, omega, d if keep else None, amplitude)
     )
     return TaskOutput(value=value, files=files)
 
@@ -488,6 +490,14 @@ def is_omct_dir(d: Path) -> bool:
 
     allowed = {"omct.csv", "omct.json", "report.html", "runs"}
     return holds_only(d, "omct.json", allowed | {f"omct_{g}.png" for g in ROW_GROUPS})
+
+
+def _judged(p, boundaries):
+    """The point with ``inside`` set from its row's band at its frequency, if any."""
+    from atlas_mpc.omct import point_key
+
+    band = boundaries.get(point_key(p.row, p.omega_rad_s))
+    return dataclasses.replace(p, inside=None if band is None else band.holds(p))
 
 
 def _omct_meta(settings, cfg: Config, pts) -> dict:
@@ -561,9 +571,13 @@ def omct(
               for w in settings.frequencies]  # fmt: skip
     # the slowest points (lowest frequencies, the MPC) first, for a steady pool
     points.sort(key=lambda p: (p[0] != "mpc", p[2]))
-    tasks = {f"{c}/{r}/{w:.4g}": (cfg, c, r, w, settings.keep_runs) for c, r, w in points}
+    from atlas_mpc.omct import point_key
+
+    amp = {f"{c}/{r}/{w:.4g}": settings.amplitudes.get(point_key(r, w)) for c, r, w in points}
+    tasks = {f"{c}/{r}/{w:.4g}": (cfg, c, r, w, settings.keep_runs, amp[f"{c}/{r}/{w:.4g}"])
+             for c, r, w in points}  # fmt: skip
     sig = {"job": "omct", "version": __version__, "config": cfg.to_dict(),
-           "points": list(tasks), "keep_runs": settings.keep_runs}  # fmt: skip
+           "points": list(tasks), "keep_runs": settings.keep_runs, "amplitudes": amp}  # fmt: skip
     store = ResumeStore(out_dir, sig)
     with executor(settings.workers, scheduler, dask) as ex:
         done = run_tasks(_omct_task, tasks, ex, store, progress)
@@ -573,7 +587,7 @@ def omct(
         raise AtlasMpcError(f"omct: {len(failed)} point(s) failed, first {k}: {failed[k]}")
     key_order = [f"{c}/{r}/{w:.4g}" for c in settings.controllers for r in settings.rows
                  for w in settings.frequencies]  # fmt: skip
-    pts = [done[k].value for k in key_order]
+    pts = [_judged(done[k].value, settings.boundaries) for k in key_order]
     with staged_dir(out_dir, force=force, is_previous=is_omct_dir, kind="OMCT result") as tmp:
         if settings.keep_runs:
             for k in key_order:
@@ -586,9 +600,10 @@ def omct(
         for group, rows in ROW_GROUPS.items():
             sel = [r for r in rows if r in settings.rows]
             if sel:
-                fig = bode_figure(pts, sel, title=f"OMCT, {group} rows")
+                fig = bode_figure(pts, sel, f"OMCT, {group} rows", settings.boundaries)
                 FigureCanvasAgg(fig)
                 fig.savefig(tmp / f"omct_{group}.png", dpi=90)
-        (tmp / "report.html").write_text(omct_report(pts, meta), encoding="utf-8")
+        page = omct_report(pts, meta, settings.boundaries)
+        (tmp / "report.html").write_text(page, encoding="utf-8")
     store.discard()
     return Path(out_dir)

@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -161,6 +161,7 @@ class OmctPoint:
     peak_skid_utilisation: float
     peak_workspace_utilisation: float
     E: float
+    inside: bool | None = None  # within the row's band at ω (None: no band, no response)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -221,6 +222,10 @@ class OmctSettings:
     preview: Preview = Preview.HOLD
     workers: int = 2
     keep_runs: bool = False
+    #: per (row, ω) input amplitudes (:func:`read_amplitudes`); others the defaults
+    amplitudes: Mapping[tuple[str, float], float] = dataclasses.field(default_factory=dict)
+    #: per (row, ω) fidelity bands (:func:`read_boundaries`)
+    boundaries: Mapping[tuple[str, float], Band] = dataclasses.field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if not self.controllers:
@@ -259,6 +264,7 @@ def write_table(path: Path, points: Sequence[OmctPoint]) -> None:
                 "limited",
                 "violations",
                 "peak_workspace_utilisation",
+                "inside",
             ]
         )
         for p in points:
@@ -276,6 +282,7 @@ def write_table(path: Path, points: Sequence[OmctPoint]) -> None:
                     int(p.limited),
                     p.violations,
                     repr(p.peak_workspace_utilisation),
+                    "" if p.inside is None else int(p.inside),
                 ]
             )
 
@@ -297,3 +304,87 @@ def frequency_responses(points: Sequence[OmctPoint]) -> dict[tuple[str, str], An
         H = np.array([p.gain * np.exp(1j * np.radians(p.phase_deg)) for p in sel])
         out[key] = ct.frd(H, w, name=f"{key[0]}:{key[1]}")
     return out
+
+
+#: Columns of a ``--boundaries`` file, and of an ``--amplitudes`` file.
+BOUNDARY_COLUMNS = ("row", "omega_rad_s", "gain_min", "gain_max", "phase_min_deg",
+                    "phase_max_deg")  # fmt: skip
+AMPLITUDE_COLUMNS = ("row", "omega_rad_s", "amplitude")
+
+
+@dataclass(frozen=True)
+class Band:
+    """A fidelity band at one row and frequency: gain (the row's unit) and phase [deg]."""
+
+    gain_min: float
+    gain_max: float
+    phase_min_deg: float
+    phase_max_deg: float
+
+    def holds(self, p: OmctPoint) -> bool | None:
+        """The point lies inside (None: no phase to judge, i.e. no response)."""
+        if p.phase_deg is None:
+            return None
+        ph = p.phase_deg
+        # the phase compared on the branch nearest the band's centre
+        mid = 0.5 * (self.phase_min_deg + self.phase_max_deg)
+        ph = ph + 360.0 * round((mid - ph) / 360.0)
+        return bool(self.gain_min <= p.gain <= self.gain_max
+                    and self.phase_min_deg <= ph <= self.phase_max_deg)  # fmt: skip
+
+
+def _read_keyed_csv(path, columns: tuple[str, ...]) -> dict[tuple[str, float], list[float]]:
+    """``{(row, omega): [the other columns]}`` of a CSV with exactly ``columns``; every
+    error names the file, line and value."""
+    import csv
+
+    try:
+        text = Path(path).read_text(encoding="utf-8-sig")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise AtlasMpcError(f"{path}: cannot read it ({exc})") from None
+    rows = list(csv.reader(text.splitlines()))
+    if not rows or [c.strip() for c in rows[0]] != list(columns):
+        raise AtlasMpcError(f"{path}: line 1 must be the header {','.join(columns)}")
+    out = {}
+    for n, r in enumerate(rows[1:], start=2):
+        if not r or not "".join(r).strip():
+            continue
+        if len(r) != len(columns):
+            raise AtlasMpcError(f"{path}: line {n}: {len(r)} values, expected {len(columns)}")
+        row = r[0].strip()
+        if row not in ROWS:
+            raise AtlasMpcError(f"{path}: line {n}: unknown row {row!r}")
+        try:
+            vals = [float(v) for v in r[1:]]
+        except ValueError:
+            raise AtlasMpcError(f"{path}: line {n}: a value that is not a number") from None
+        if not all(math.isfinite(v) for v in vals) or vals[0] <= 0:
+            raise AtlasMpcError(f"{path}: line {n}: values must be finite, ω > 0")
+        out[(row, round(vals[0], 6))] = vals[1:]
+    return out
+
+
+def read_boundaries(path) -> dict[tuple[str, float], Band]:
+    """A ``--boundaries`` file (:data:`BOUNDARY_COLUMNS`): ``{(row, ω): Band}``."""
+    bands = {}
+    for key, (g0, g1, p0, p1) in _read_keyed_csv(path, BOUNDARY_COLUMNS).items():
+        if not (0 <= g0 <= g1 and p0 <= p1):
+            raise AtlasMpcError(f"{path}: {key[0]} at {key[1]:g} rad/s: needs 0 ≤ gain_min ≤ "
+                                "gain_max and phase_min ≤ phase_max")  # fmt: skip
+        bands[key] = Band(g0, g1, p0, p1)
+    return bands
+
+
+def read_amplitudes(path) -> dict[tuple[str, float], float]:
+    """An ``--amplitudes`` file (:data:`AMPLITUDE_COLUMNS`): ``{(row, ω): amplitude}``
+    in the input's SI unit (rad/s or m/s²)."""
+    out = {}
+    for key, (a,) in _read_keyed_csv(path, AMPLITUDE_COLUMNS).items():
+        if not a > 0:
+            raise AtlasMpcError(f"{path}: {key[0]} at {key[1]:g} rad/s: amplitude must be > 0")
+        out[key] = a
+    return out
+
+
+def point_key(row: str, omega: float) -> tuple[str, float]:
+    return (row, round(float(omega), 6))

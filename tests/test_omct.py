@@ -210,3 +210,32 @@ def test_omct_points_are_python_control_frequency_response_data():
         np.ravel(sys.frdata),
         [0.9 * np.exp(-1j * np.radians(10)), 0.5 * np.exp(-1j * np.radians(30))],
     )
+
+
+def test_amplitudes_and_boundaries_files_set_the_inputs_and_judge_the_points(tmp_path):
+    """An --amplitudes file sets one point's input amplitude (recorded as used); a
+    --boundaries file judges every point in it: `inside` in omct.csv and the report's
+    pass/fail table. A point whose band excludes its gain is outside. Bad files are
+    refused naming the file and line."""
+    import csv
+
+    from atlas_mpc.errors import AtlasMpcError
+    from atlas_mpc.omct import read_amplitudes, read_boundaries
+
+    amps = tmp_path / "amps.csv"
+    amps.write_text("row,omega_rad_s,amplitude\nroll,1.0,0.05\n")
+    bands = tmp_path / "bands.csv"
+    bands.write_text("row,omega_rad_s,gain_min,gain_max,phase_min_deg,phase_max_deg\n"
+                     "roll,1.0,0.0,10.0,-180,180\nroll,2.0,5.0,10.0,-180,180\n")  # fmt: skip
+    settings = OmctSettings(controllers=("washout",), rows=("roll",), frequencies=(1.0, 2.0),
+                            workers=1, amplitudes=read_amplitudes(amps),
+                            boundaries=read_boundaries(bands))  # fmt: skip
+    out = omct(fast_config(10), settings, tmp_path / "o")
+    rows = list(csv.DictReader((out / "omct.csv").open()))
+    assert [float(r["amplitude"]) for r in rows] == [0.05, 0.1]
+    assert [r["inside"] for r in rows] == ["1", "0"]
+    assert "fidelity bands" in (out / "report.html").read_text()
+    bad = tmp_path / "bad.csv"
+    bad.write_text("row,omega_rad_s,amplitude\nroll,1.0,x\n")
+    with pytest.raises(AtlasMpcError, match=r"bad\.csv: line 2"):
+        read_amplitudes(bad)
