@@ -105,6 +105,17 @@ def const_like(c: Any, ref: Any) -> Any:
     return _col(c) if is_symbolic(ref) else np.asarray(c, dtype=float)
 
 
+def rk4(f: Any, s: Any, h: float, n: int) -> Any:
+    """``n`` steps of classical RK4 of ``ṡ = f(s)`` with step ``h`` (NumPy or CasADi)."""
+    for _ in range(n):
+        k1 = f(s)
+        k2 = f(s + h / 2 * k1)
+        k3 = f(s + h / 2 * k2)
+        k4 = f(s + h * k3)
+        s = s + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return s
+
+
 def _col(v: Any) -> Any:
     if is_symbolic(v):
         return v

@@ -254,14 +254,16 @@ def _file_sha256(path: str | Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
-def _inputs(profiles, frame, config, sanity) -> dict[str, str]:
-    """Every profile checked before any work starts: ``{stem: path}``; two profiles of
-    one name are refused (their runs would overwrite each other)."""
+def _inputs(profiles, validate: Callable[[Path], object] | None = None) -> dict[str, str]:
+    """The profiles resolved (files, bundled names) as ``{stem: path}``, each passed to
+    ``validate`` first; two profiles of one name are refused (their runs would
+    overwrite each other)."""
     from atlas_mpc.profiles import resolve_profile
 
     stems: dict[str, str] = {}
     for p in (resolve_profile(p) for p in profiles):
-        load_reference(p, frame, config, sanity=sanity)
+        if validate is not None:
+            validate(p)
         stem = Path(p).stem
         if stem in stems and stems[stem] != str(p):
             raise AtlasMpcError(
@@ -314,7 +316,7 @@ def compare(
     if not profiles:
         raise AtlasMpcError("compare needs at least one profile")
     check_controllers(controllers)
-    stems = _inputs(profiles, frame, config, sanity)
+    stems = _inputs(profiles, lambda p: load_reference(p, frame, config, sanity=sanity))
     check_output_dir(out_dir, force=force, is_previous=is_comparison_dir, kind="comparison")
     sig = _signature("compare", config, stems, controllers=list(controllers), frame=frame,
                      sanity=sanity)  # fmt: skip
@@ -403,18 +405,10 @@ def batch(
 
     from atlas_mpc.executors import ResumeStore, TaskFailure, executor, run_tasks, write_files
     from atlas_mpc.outputs import check_output_dir, staged_dir
-    from atlas_mpc.profiles import resolve_profile
 
     config = config or Config()
     check_controllers([controller])
-    paths = _expand(profiles)
-    stems = {}
-    for p in paths:
-        path = resolve_profile(p)
-        stem = Path(path).stem
-        if stem in stems and stems[stem] != str(path):
-            raise AtlasMpcError(f"two profiles share the name {stem!r} ({stems[stem]}, {path})")
-        stems[stem] = str(path)
+    stems = _inputs(_expand(profiles))  # read by each task: a bad one is a recorded failure
     check_output_dir(out_dir, force=force, is_previous=is_batch_dir, kind="batch")
     store = ResumeStore(out_dir, _signature("batch", config, stems, controller=controller,
                                             frame=frame, sanity=sanity))  # fmt: skip

@@ -139,14 +139,7 @@ def build_stage_model(
 
     # intervals longer than RK4_MAX_STEP get proportionally more substeps
     n_sub = mpc.rk4_substeps * max(1, math.ceil(dt / RK4_MAX_STEP - 1e-9))
-    h = dt / n_sub
-    s = ca.vertcat(q, w)
-    for _ in range(n_sub):
-        k1 = f_sphere(s)
-        k2 = f_sphere(s + h / 2 * k1)
-        k3 = f_sphere(s + h / 2 * k2)
-        k4 = f_sphere(s + h * k3)
-        s = s + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    s = Bk.rk4(f_sphere, ca.vertcat(q, w), dt / n_sub, n_sub)
     alpha_B = platform.forward_dynamics(q, w, tau)
     u_v = ca.vertcat(platform.specific_force_head(q, w, alpha_B, a_c), w)
     nxt = {

@@ -27,6 +27,7 @@ import casadi as ca
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from atlas_mpc._backend import rk4
 from atlas_mpc.codegen import BufferedFunction, compiled
 from atlas_mpc.config import Config, PlatformParams
 from atlas_mpc.controllers.base import Controller, ControlStep, PlatformState
@@ -148,14 +149,7 @@ class Plant:
                 return ca.vertcat(*parts)
 
             m = max(1, int(np.ceil(dt / self._rk4_step - 1e-9)))
-            h, s = dt / m, x
-            for _ in range(m):
-                k1 = rhs(s)
-                k2 = rhs(s + h / 2 * k1)
-                k3 = rhs(s + h / 2 * k2)
-                k4 = rhs(s + h * k3)
-                s = s + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-            fn = ca.Function("plant_rk4", [x, tau, a_sat], [s])
+            fn = ca.Function("plant_rk4", [x, tau, a_sat], [rk4(rhs, x, dt / m, m)])
             self._rk4[dt] = BufferedFunction(compiled(fn) if self._compile else fn)
         return self._rk4[dt]
 
