@@ -462,44 +462,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_cmd_inspect)
 
-    p = sub.add_parser(
-        "omct", help="objective motion cueing test: frequency response of controller and platform"
-    )
-    p.add_argument(
-        "--controller",
-        action="append",
-        choices=CONTROLLERS,
-        help="controller to test (repeat for several; default: all three)",
-    )
-    p.add_argument(
-        "--rows",
-        help="comma-separated rows: roll, pitch, yaw, surge, sway, heave, pitch-surge, "
-        "roll-sway, surge-pitch, sway-roll (default: all ten)",
-    )
-    p.add_argument(
-        "--frequencies",
-        type=_float_list,
-        help="comma-separated frequencies [rad/s] (default: the twelve of docs/design.md §9)",
-    )
-    p.add_argument("--config", metavar="FILE", help="TOML configuration file")
-    p.add_argument(
-        "--preview",
-        choices=PREVIEWS,
-        default="hold",
-        help="MPC preview (default hold: as in real time)",
-    )
-    _executor_options(p)
-    p.add_argument("--keep-runs", action="store_true", help="keep every point's run directory")
-    p.add_argument("--amplitudes", metavar="FILE",
-                   help="input amplitudes: CSV row,omega_rad_s,amplitude (SI units)")  # fmt: skip
-    p.add_argument("--boundaries", metavar="FILE",
-                   help="fidelity bands: CSV row,omega_rad_s,gain_min,gain_max,"
-                   "phase_min_deg,phase_max_deg")  # fmt: skip
-    p.add_argument("--out", metavar="DIR", required=True, help="output directory")
-    p.add_argument(
-        "--force", action="store_true", help="replace an earlier OMCT result found in --out"
-    )
-    p.set_defaults(func=_cmd_omct)
+    _omct_parser(sub, PREVIEWS, CONTROLLERS)
 
     p = sub.add_parser(
         "defaults", help="print the default configuration (every key) as TOML, to start from"
@@ -562,6 +525,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true", help="replace an existing --save file")
     p.set_defaults(func=_cmd_bench)
 
+    _tune_parsers(sub)
+    return parser
+
+
+def _tune_parsers(sub) -> None:
+    """``tune`` and ``evaluate``."""
     from atlas_mpc.tuning.pareto import RULES
     from atlas_mpc.tuning.space import SAMPLERS
 
@@ -595,7 +564,48 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", metavar="FILE", help="configuration TOML (e.g. a best.toml)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_cmd_evaluate)
-    return parser
+
+
+def _omct_parser(sub, PREVIEWS, CONTROLLERS) -> None:
+    """``omct``."""
+    p = sub.add_parser(
+        "omct", help="objective motion cueing test: frequency response of controller and platform"
+    )
+    p.add_argument(
+        "--controller",
+        action="append",
+        choices=CONTROLLERS,
+        help="controller to test (repeat for several; default: all three)",
+    )
+    p.add_argument(
+        "--rows",
+        help="comma-separated rows: roll, pitch, yaw, surge, sway, heave, pitch-surge, "
+        "roll-sway, surge-pitch, sway-roll (default: all ten)",
+    )
+    p.add_argument(
+        "--frequencies",
+        type=_float_list,
+        help="comma-separated frequencies [rad/s] (default: the twelve of docs/design.md §9)",
+    )
+    p.add_argument("--config", metavar="FILE", help="TOML configuration file")
+    p.add_argument(
+        "--preview",
+        choices=PREVIEWS,
+        default="hold",
+        help="MPC preview (default hold: as in real time)",
+    )
+    _executor_options(p)
+    p.add_argument("--keep-runs", action="store_true", help="keep every point's run directory")
+    p.add_argument("--amplitudes", metavar="FILE",
+                   help="input amplitudes: CSV row,omega_rad_s,amplitude (SI units)")  # fmt: skip
+    p.add_argument("--boundaries", metavar="FILE",
+                   help="fidelity bands: CSV row,omega_rad_s,gain_min,gain_max,"
+                   "phase_min_deg,phase_max_deg")  # fmt: skip
+    p.add_argument("--out", metavar="DIR", required=True, help="output directory")
+    p.add_argument(
+        "--force", action="store_true", help="replace an earlier OMCT result found in --out"
+    )
+    p.set_defaults(func=_cmd_omct)
 
 
 def _batch_parsers(sub, PREVIEWS, CONTROLLERS) -> None:
