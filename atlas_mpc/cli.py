@@ -87,6 +87,49 @@ def _cmd_cue(args: argparse.Namespace) -> int:
     return 0
 
 
+def _e_cell(E: float, optimum: float | None) -> str:
+    """E, with its distance to the optimum where that was computed."""
+    if optimum is None or optimum <= 0:
+        return f"{E:.3f}"
+    return f"{E:.3f} ({100 * (E / optimum - 1):+.1f} %)"
+
+
+def _cmd_optimise(args: argparse.Namespace) -> int:
+    from atlas_mpc.config import load_config
+    from atlas_mpc.jobs import cue, default_run_dir
+    from atlas_mpc.report.summary import format_run_summary
+
+    config = load_config(args.config)
+    for key in ("grid_period", "window", "overlap"):
+        if getattr(args, key) is not None:
+            config = config.replace(f"optimum.{key}", getattr(args, key))
+    out = args.out if args.out is not None else default_run_dir(args.profile, "optimum")
+    run = cue(
+        args.profile,
+        frame=args.frame,
+        config=config,
+        controller="optimum",
+        out_dir=out,
+        force=args.force,
+        progress=ProgressBar("optimise: playback"),
+        sanity=not args.skip_sanity,
+        vehicle=args.vehicle,
+        report=args.report,
+    )
+    print(format_run_summary(run))
+    plan = run.result.settings["plan"]
+    warm = run.result.settings["warm_start"]
+    E = run.metrics.score.E
+    print(f"optimum: {plan['intervals']} intervals of {plan['grid_period']:g} s in "
+          f"{len(plan['windows'])} window(s) of {plan['variables_per_window']} variables; "
+          f"build {plan['build_time_s']:.1f} s, IPOPT {plan['solve_time_s']:.1f} s; "
+          f"E {E:.4f} against {warm['E']:.4f} for the MPC with oracle preview "
+          f"({100 * (warm['E'] / E - 1):+.1f} %)")  # fmt: skip
+    if args.report:
+        print(f"report: {Path(out) / 'report.html'}")
+    return 0
+
+
 def _cmd_live(args: argparse.Namespace) -> int:
     from atlas_mpc.config import load_config
     from atlas_mpc.live.run import format_live_summary, run_live
@@ -162,6 +205,7 @@ def _live_parsers(sub, previews, controllers) -> None:
 
 def _cmd_compare(args: argparse.Namespace) -> int:
     from atlas_mpc.config import load_config
+    from atlas_mpc.controllers import CONTROLLERS
     from atlas_mpc.executors import ProgressReport
     from atlas_mpc.jobs import compare
 
@@ -170,6 +214,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         out_dir=args.out,
         frame=args.frame,
         config=load_config(args.config),
+        controllers=CONTROLLERS + (("optimum",) if args.optimum else ()),
         workers=args.workers,
         scheduler=args.scheduler,
         dask=args.dask,
@@ -182,7 +227,8 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     print("| profile | " + " | ".join(f"E {c}" for c in ctrls) + " |")
     print("|---|" + "---|" * len(ctrls))
     for stem, runs in metrics.items():
-        cells = [f"{runs[c]['score']['E']:.3f}" if c in runs else "" for c in ctrls]
+        best = runs.get("optimum", {}).get("score", {}).get("E")
+        cells = [_e_cell(runs[c]["score"]["E"], best) if c in runs else "" for c in ctrls]
         print(f"| {stem} | " + " | ".join(cells) + " |")
     print(f"wrote {out}/metrics.json, {out}/report.html and one run per profile/controller")
     return 0
@@ -498,6 +544,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_cue)
 
     _batch_parsers(sub, PREVIEWS, CONTROLLERS)
+    _optimise_parser(sub)
 
     p = sub.add_parser(
         "check", help="check profiles for physical consistency (exit 1 if one fails)"
@@ -621,6 +668,12 @@ def _batch_parsers(sub, PREVIEWS, CONTROLLERS) -> None:
         action="store_true",
         help="replace an earlier comparison found in --out (only that)",
     )
+    p.add_argument(
+        "--optimum",
+        action="store_true",
+        help="also the whole-profile optimum (slow: minutes a profile) and every "
+        "controller's distance to it",
+    )
     _sanity_options(p, vehicle=False)
     p.set_defaults(func=_cmd_compare)
 
@@ -635,6 +688,28 @@ def _batch_parsers(sub, PREVIEWS, CONTROLLERS) -> None:
     p.add_argument("--force", action="store_true", help="replace an earlier batch in --out")
     _sanity_options(p, vehicle=False)
     p.set_defaults(func=_cmd_batch)
+
+
+def _optimise_parser(sub) -> None:
+    p = sub.add_parser(
+        "optimise",
+        help="the whole-profile optimal commands (one OCP over the profile; the lower "
+        "bound of E under the model), written as a cue run",
+    )
+    p.add_argument("profile", help="profile CSV, a bundled profile's name or JSBSim's CSV output")
+    _frame_option(p)
+    p.add_argument("--config", metavar="FILE", help="TOML configuration file ([optimum])")
+    p.add_argument("--out", metavar="DIR", help="output run directory (default: under runs/)")
+    p.add_argument("--grid-period", type=float, metavar="S", dest="grid_period",
+                   help="the grid's interval [s] (default optimum.grid_period)")  # fmt: skip
+    p.add_argument("--window", type=float, metavar="S",
+                   help="one solve's length [s] (default optimum.window)")  # fmt: skip
+    p.add_argument("--overlap", type=float, metavar="S",
+                   help="the windows' overlap [s] (default optimum.overlap)")  # fmt: skip
+    p.add_argument("--force", action="store_true", help="replace an earlier run in --out")
+    p.add_argument("--report", action="store_true", help="also write report.html into the run")
+    _sanity_options(p)
+    p.set_defaults(func=_cmd_optimise)
 
 
 def _executor_options(p: argparse.ArgumentParser) -> None:

@@ -833,6 +833,56 @@ class LiveParams:
 
 
 @dataclass(frozen=True)
+class OptimumParams:
+    """The whole-profile optimum (``atlas-mpc optimise``, :mod:`atlas_mpc.optimum`,
+    docs/design.md §12). Times in seconds."""
+
+    grid_period: float = 0.05  # the grid's interval, a whole number of control periods
+    window: float = 8.0  # one IPOPT solve covers this much; a shorter profile is one solve
+    overlap: float = 3.0  # of each window, the last this much is solved again by the next
+    max_iter: int = 500  # IPOPT iterations per window
+    tol: float = 1e-6  # IPOPT tolerance
+
+    def __post_init__(self) -> None:
+        for name in ("grid_period", "window", "tol"):
+            object.__setattr__(self, name, _finite_positive(f"optimum.{name}", getattr(self, name)))
+        ov = _finite_positive("optimum.overlap", self.overlap, allow_zero=True)
+        object.__setattr__(self, "overlap", ov)
+        if ov >= self.window:
+            raise ConfigError(
+                f"must be shorter than optimum.window = {self.window:g} s",
+                field="optimum.overlap",
+                value=ov,
+            )
+        if (
+            isinstance(self.max_iter, bool)
+            or not isinstance(self.max_iter, int)
+            or not (1 <= self.max_iter <= 100_000)
+        ):
+            raise ConfigError(
+                "must be an integer from 1 to 100000", field="optimum.max_iter", value=self.max_iter
+            )
+
+    def intervals_per_grid(self, control_period: float) -> int:
+        """Control periods per interval of the grid.
+
+        Raises
+        ------
+        ConfigError
+            The grid is not a whole number of control periods.
+        """
+        g = round(self.grid_period / control_period)
+        if g < 1 or abs(g * control_period - self.grid_period) > 1e-9 * max(1.0, g):
+            raise ConfigError(
+                f"must be a whole number of control periods (mpc.control_period = "
+                f"{control_period:g} s)",
+                field="optimum.grid_period",
+                value=self.grid_period,
+            )
+        return g
+
+
+@dataclass(frozen=True)
 class Config:
     """The whole configuration of a run: one frozen object per TOML table."""
 
@@ -845,6 +895,7 @@ class Config:
     washout: WashoutParams = field(default_factory=WashoutParams)
     lqr: LqrParams = field(default_factory=LqrParams)
     live: LiveParams = field(default_factory=LiveParams)
+    optimum: OptimumParams = field(default_factory=OptimumParams)
 
     def __post_init__(self) -> None:
         # cross-table check: at the lowest mass the limits are designed for, the sphere
@@ -944,6 +995,7 @@ class Config:
             "washout",
             "lqr",
             "live",
+            "optimum",
         ):
             out[name] = {
                 k: (str(v) if isinstance(v, enum.Enum) else v)
@@ -963,6 +1015,7 @@ _SECTIONS: dict[str, tuple[type, Mapping[str, tuple[str, bool]]]] = {
     "washout": (WashoutParams, {"tilt_max_deg": ("tilt_max", False)}),
     "lqr": (LqrParams, {}),
     "live": (LiveParams, {}),
+    "optimum": (OptimumParams, {}),
 }
 
 

@@ -157,6 +157,10 @@ def closed_loop(
     washout runs on the ideal platform."""
     if controller == "washout":
         return washout_run(config, profile)
+    if controller == "optimum":
+        from atlas_mpc.optimum import optimum_run
+
+        return optimum_run(config, profile, progress=progress)
     ctrl = make_controller(controller, config)
     return simulate(config, profile, ctrl, progress=progress)
 

@@ -329,6 +329,23 @@ class MpcProblem:
         wopt = np.asarray(wopt, dtype=float).ravel()
         return wopt[self.u_index[:, self.layouts.u["a"]]]
 
+    def guess(self, xs: np.ndarray, taus: np.ndarray, accels: np.ndarray) -> np.ndarray:
+        """Decision vector of states (N+1, nx) [physical], torques (N, 3) [N·m] and
+        gantry accelerations (N, 3) [m/s², G]: the inverse of :meth:`unpack`."""
+        L = self.layouts
+        w = np.zeros(self.w.numel())
+        w[self.x_index] = np.asarray(xs, dtype=float) / self.x_scale
+        w[self.u_index[:, L.u["tau"]]] = np.asarray(taus, dtype=float) / self.torque_scale
+        if "a" in L.u:
+            w[self.u_index[:, L.u["a"]]] = accels
+        return w
+
+    def cost(self, w: np.ndarray, p: np.ndarray) -> float:
+        """The objective ``f(w, p)``."""
+        if "_f" not in self.__dict__:
+            object.__setattr__(self, "_f", ca.Function("f", [self.w, self.p], [self.f]))
+        return float(self._f(w, p))
+
     def initial_guess(self, x0: np.ndarray) -> np.ndarray:
         """Decision vector holding ``x0`` at every stage with zero inputs."""
         w = np.zeros(self.w.numel())

@@ -12,6 +12,9 @@ from atlas_mpc.controllers.base import Controller, ControlStep, PlatformState
 
 #: The controllers a run can use: the MPC, the LQR baseline and the ideal washout.
 CONTROLLERS = ("mpc", "lqr", "washout")
+#: Offline only: the whole-profile optimum (:mod:`atlas_mpc.optimum`; it needs the whole
+#: profile, so it is no controller of a live loop, and it is slow, so never a default).
+OFFLINE_CONTROLLERS = ("optimum",)
 
 
 def check_controllers(names) -> None:
@@ -19,8 +22,16 @@ def check_controllers(names) -> None:
     from atlas_mpc.errors import AtlasMpcError
 
     for name in names:
-        if name not in CONTROLLERS:
-            raise AtlasMpcError(f"unknown controller {name!r}; available: {', '.join(CONTROLLERS)}")
+        if name not in CONTROLLERS + OFFLINE_CONTROLLERS:
+            known = ", ".join(CONTROLLERS + OFFLINE_CONTROLLERS)
+            raise AtlasMpcError(f"unknown controller {name!r}; available: {known}")
 
 
-__all__ = ["CONTROLLERS", "ControlStep", "Controller", "PlatformState", "check_controllers"]
+__all__ = [
+    "CONTROLLERS",
+    "OFFLINE_CONTROLLERS",
+    "ControlStep",
+    "Controller",
+    "PlatformState",
+    "check_controllers",
+]

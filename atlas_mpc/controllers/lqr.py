@@ -72,6 +72,20 @@ def gantry_gain(config: Config) -> np.ndarray:
     return np.asarray(K)
 
 
+def attitude_feedback(
+    K: np.ndarray, T: np.ndarray, state: PlatformState, q_d: np.ndarray, w_d: np.ndarray
+) -> np.ndarray:
+    """Wheel torques [N·m] of the LQR law ``−K [e_att, e_rate]`` toward attitude ``q_d``
+    (B → G) and body rate ``w_d`` [rad/s, desired B], rotated with the attitude
+    (``T`` the torque map at rest: ``M_G = R (T τ_rest)``, ``τ = T⁻¹ M_G``)."""
+    q, omega_B = state.q, state.omega_B
+    R, R_d = quat_to_rotation(q), quat_to_rotation(q_d)
+    e_att = quat_to_rotation_vector(quat_multiply(quat_conjugate(q_d), q))  # in B
+    e_rate = omega_B - R.T @ R_d @ w_d
+    tau_fb_rest = -K @ np.concatenate([e_att, e_rate])
+    return np.linalg.solve(T, R @ (T @ tau_fb_rest))
+
+
 class LqrController:
     """LQR tracking of the washout's desired motion with inverse-dynamics feed-forward.
 
@@ -147,14 +161,8 @@ class LqrController:
         ``w_d`` [rad/s] and acceleration ``a_d`` [rad/s²], gantry ``(p, v, a)``
         [m, m/s, m/s², G]; the command has passed the safety layer."""
         t0 = time.perf_counter() if t0 is None else t0
-        q, omega_B = state.q, state.omega_B
-        R, R_d = quat_to_rotation(q), quat_to_rotation(q_d)
-        e_att = quat_to_rotation_vector(quat_multiply(quat_conjugate(q_d), q))  # in B
-        e_rate = omega_B - R.T @ R_d @ w_d
-        tau_fb_rest = -self.K @ np.concatenate([e_att, e_rate])
-        # rotate the feedback moment with the attitude: M_G = R (T τ_rest), τ = T⁻¹ M_G
-        T = self.model.torque_map
-        tau = np.linalg.solve(T, R @ (T @ tau_fb_rest))
+        R_d = quat_to_rotation(q_d)
+        tau = attitude_feedback(self.K, self.model.torque_map, state, q_d, w_d)
         if self.config.lqr.feedforward:
             tau = tau + self.model.inverse_dynamics(q_d, R_d @ w_d, R_d @ a_d)
         accel = np.zeros(3)

@@ -56,11 +56,16 @@ def build_report(
     limits, skid utilisation, attitude, the gantry's position, velocity and acceleration
     against their limits, and a solve-time histogram."""
     rows = []
+    with_optimum = any("optimum" in ctrls for ctrls in runs.values())
     for prof, ctrls in runs.items():
+        best = ctrls["optimum"][1].score.E if "optimum" in ctrls else None
         for name, (_, m) in ctrls.items():
             s = m.score
+            gap = ""
+            if with_optimum:
+                gap = "<td></td>" if not best else f"<td>{100 * (s.E / best - 1):+.1f} %</td>"
             rows.append(
-                f"<tr><td>{html.escape(prof)}</td><td>{name}</td><td><b>{s.E:.2f}</b></td>"
+                f"<tr><td>{html.escape(prof)}</td><td>{name}</td><td><b>{s.E:.2f}</b></td>{gap}"
                 f"<td>{s.rmse_specific_force:.3f}</td>"
                 f"<td>{math.degrees(s.rmse_angular_velocity):.2f}</td>"
                 f"<td>{m.peak_torque:.0f}</td><td>{m.peak_skid_utilisation:.2f}</td>"
@@ -78,8 +83,12 @@ def build_report(
         "Wheel violations: plant-side skid, torque, contact and wheel-speed events "
         "(wheel-steps); gantry violations: stroke, velocity and acceleration (axis-steps). "
         "Workspace: peak |p_i| / stroke_i. "
-        "Limited: steps whose command was scaled into the limits.</p>",
-        "<table><tr><th>profile</th><th>controller</th><th>E</th><th>RMSE f̂ [m/s²]</th>"
+        "Limited: steps whose command was scaled into the limits. The optimum (where "
+        "computed) is the whole-profile optimal control problem's commands played through "
+        "the plant (atlas-mpc optimise): the lower bound of E under the model.</p>",
+        "<table><tr><th>profile</th><th>controller</th><th>E</th>"
+        + ("<th>E above the optimum</th>" if with_optimum else "")
+        + "<th>RMSE f̂ [m/s²]</th>"
         "<th>RMSE ω̂ [deg/s]</th><th>peak τ [N·m]</th><th>peak skid util.</th>"
         "<th>workspace</th><th>wheel viol.</th><th>gantry viol.</th><th>limited</th>"
         "<th>step p50 / p99 [ms]</th></tr>",

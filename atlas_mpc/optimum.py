@@ -1,0 +1,340 @@
+"""The whole-profile optimum: one optimal control problem over the entire profile.
+
+For offline profile generation the whole reference is known in advance, so the best
+commands under the model are the solution of the MPC's own problem
+(:mod:`atlas_mpc.ocp`: the same dynamics, limits, recoverability and perception cost)
+posed over the whole profile instead of a receding 1–2 s horizon. Its E is the
+reference point for every controller: the lower bound of E on that profile under the
+model (up to IPOPT's local optimality).
+
+The formulation (docs/design.md §12)
+-----------------------------------
+* **Grid.** Uniform intervals of ``grid_period`` (a whole number of control periods),
+  inputs held over each. The perceived reference at node j is the reference's vestibular
+  response on the control grid (eq 28–33 of the vestibular model, as the MPC perceives a
+  known window), sampled at the node; past the profile's end it holds its last value, as
+  the MPC's oracle does.
+* **Windows.** A profile longer than ``window`` is solved in overlapping windows of
+  ``window`` seconds: each starts from the state the previous one planned at its start,
+  keeps its first ``window − overlap`` seconds and hands over. The overlap is the
+  horizon each kept part still sees; the seam test (tests/test_optimum.py) shows it
+  does not matter (E within 0.5 % of a single solve).
+* **Warm start.** The receding-horizon MPC with oracle preview is run first in closed
+  loop; its commands, averaged over each interval and rolled out through the stage
+  model from each window's initial state, are IPOPT's initial guess.
+* **Playback.** The plan's commands are played through the same plant as every other
+  controller (:class:`PlanTracker`), the plan's torques and gantry accelerations as
+  feed-forward with the LQR law's correction where the plant departs from the plan, and
+  every command through the shared safety layer.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from atlas_mpc.config import Config
+from atlas_mpc.controllers.base import ControlStep, PlatformState
+from atlas_mpc.controllers.lqr import attitude_feedback, gantry_gain, lqr_gain
+from atlas_mpc.controllers.safety import SafetyCheck
+from atlas_mpc.ocp import MpcProblem, build_problem, build_stage_model, rest_state
+from atlas_mpc.platform import AtlasPlatform
+from atlas_mpc.platform.gantry import lag_augmented
+from atlas_mpc.profiles import Profile
+from atlas_mpc.reference import ReferenceWindow
+from atlas_mpc.simulation import SimulationResult
+from atlas_mpc.solvers import NlpSolver, SolveResult
+
+
+@dataclass(frozen=True)
+class WindowSolve:
+    """One window's IPOPT solve: its first node, intervals, status and effort."""
+
+    start: int
+    intervals: int
+    status: str
+    success: bool
+    iterations: int
+    solve_time_s: float
+    cost: float
+    warm_start_cost: float
+
+
+@dataclass(frozen=True)
+class Plan:
+    """The optimum on its grid: node times ``t`` (M+1) [s], states ``x`` (M+1, nx) in
+    physical units (order of the OCP's state layout), wheel torques ``tau`` (M, 3)
+    [N·m] and gantry acceleration commands ``accel`` (M, 3) [m/s², G] held over each
+    interval."""
+
+    t: np.ndarray
+    x: np.ndarray
+    tau: np.ndarray
+    accel: np.ndarray
+    grid_period: float
+    windows: tuple[WindowSolve, ...]
+    build_time_s: float
+    n_variables: int
+    n_constraints: int
+
+    @property
+    def solve_time_s(self) -> float:
+        return float(sum(w.solve_time_s for w in self.windows))
+
+    @property
+    def success(self) -> bool:
+        return all(w.success for w in self.windows)
+
+    def summary(self) -> dict:
+        return {
+            "grid_period": self.grid_period,
+            "intervals": int(self.tau.shape[0]),
+            "windows": [w.__dict__ for w in self.windows],
+            "variables_per_window": self.n_variables,
+            "constraints_per_window": self.n_constraints,
+            "build_time_s": self.build_time_s,
+            "solve_time_s": self.solve_time_s,
+            "success": self.success,
+        }
+
+
+def _window_config(config: Config, intervals: int, h: float) -> Config:
+    """The MPC's configuration with a uniform grid of ``intervals`` intervals of ``h``."""
+    return config.replace("mpc.horizon_steps", intervals, "mpc.control_period", h, "mpc.dt", h)
+
+
+def perceived_reference(config: Config, profile: Profile, g: int, M: int):
+    """``(ŷ_ref (M+1, 6), ω_ref (M+1, 3))`` at the grid's nodes: the reference's
+    vestibular response on the control grid sampled every ``g`` periods, held past the
+    end."""
+    stage = build_stage_model(config)
+    vest = stage.vestibular
+    u = np.column_stack([profile.f_ref, profile.omega_ref])
+    X = vest.states(u, vest.steady_state(u[0]))[: u.shape[0]]
+    Y = X @ vest.C.T + u @ vest.D.T
+    k = np.minimum(g * np.arange(M + 1), u.shape[0] - 1)
+    return Y[k], u[k, 3:6]
+
+
+def interval_means(values: np.ndarray, g: int, M: int) -> np.ndarray:
+    """Mean of a per-control-period command over each interval (the last repeated)."""
+    n = values.shape[0]
+    out = np.empty((M, values.shape[1]))
+    for j in range(M):
+        seg = values[min(j * g, n - 1) : min((j + 1) * g, n)]
+        out[j] = seg.mean(axis=0)
+    return out
+
+
+def rollout(problem: MpcProblem, x0: np.ndarray, taus: np.ndarray, accels: np.ndarray):
+    """States (N+1, nx) of the stage model from ``x0`` under the inputs held per interval."""
+    L = problem.layouts
+    F = problem.stage.F
+    xs = np.empty((taus.shape[0] + 1, L.nx))
+    xs[0] = x0
+    for j in range(taus.shape[0]):
+        c = L.c.pack(tau=taus[j], **({"a": accels[j]} if L.gantry else {}))
+        xs[j + 1] = np.asarray(F(xs[j], c)).ravel()
+    return xs
+
+
+def _solve_window(
+    problem: MpcProblem,
+    solver: NlpSolver,
+    x0: np.ndarray,
+    ref: tuple[np.ndarray, np.ndarray],
+    guess: tuple[np.ndarray, np.ndarray],
+    start: int,
+) -> tuple[WindowSolve, np.ndarray, np.ndarray, np.ndarray]:
+    """One window from ``x0`` (physical): its record, states, torques and accelerations."""
+    p = problem.pack_parameters(x0, ref[0], ref[1])
+    taus, accels = guess
+    w0 = problem.guess(rollout(problem, x0, taus, accels), taus, accels)
+    res: SolveResult = solver.solve(p, w0)
+    cost0 = float(problem.cost(w0, p))
+    use = res.success and np.all(np.isfinite(res.w)) and res.cost <= cost0
+    w = res.w if use else w0  # IPOPT never hands back a plan worse than its start
+    xs, tau = problem.unpack(w)
+    record = WindowSolve(
+        start=start,
+        intervals=problem.horizon_steps,
+        status=res.status if use else f"{res.status} (warm start kept)",
+        success=bool(use),
+        iterations=res.iterations,
+        solve_time_s=res.solve_time_s,
+        cost=float(res.cost if use else cost0),
+        warm_start_cost=cost0,
+    )
+    return record, xs, tau, problem.accelerations(w)
+
+
+def optimal_plan(
+    config: Config,
+    profile: Profile,
+    warm: tuple[np.ndarray, np.ndarray],
+    progress: Callable[[int, int], None] | None = None,
+) -> Plan:
+    """Solve the whole-profile problem on ``profile`` (on the control grid).
+
+    Parameters
+    ----------
+    warm
+        The receding-horizon run's commands per control period: torques (n, 3) [N·m]
+        and gantry accelerations (n, 3) [m/s², G] (the warm start).
+    """
+    s = config.optimum
+    dt = config.mpc.control_period
+    g = s.intervals_per_grid(dt)
+    h = g * dt
+    M = max(1, math.ceil((profile.t.size - 1) / g))  # intervals over the profile
+    n_w = min(M, max(1, round(s.window / h)))
+    keep = n_w if n_w == M else max(1, n_w - round(s.overlap / h))
+    t0 = time.perf_counter()
+    problem = build_problem(_window_config(config, n_w, h))
+    params = dataclasses.replace(
+        config.solver, max_iter=s.max_iter, tol=s.tol, time_budget_ms=math.inf
+    )
+    solver = NlpSolver(problem, params)
+    build_time = time.perf_counter() - t0
+    n_win = 1 if n_w == M else math.ceil((M - n_w) / keep) + 1
+    y_all, w_all = perceived_reference(config, profile, g, M + n_w)
+    tau_all = interval_means(warm[0], g, M + n_w)
+    acc_all = interval_means(warm[1], g, M + n_w)
+    X = np.empty((M + 1, problem.layouts.nx))
+    X[0] = rest_state(build_stage_model(config))
+    T, A = np.empty((M, 3)), np.empty((M, 3))
+    windows = []
+    for i in range(n_win):
+        a = i * keep
+        b = min(M, a + keep) if i < n_win - 1 else M
+        sl = slice(a, a + n_w + 1)
+        rec, xs, tau, acc = _solve_window(
+            problem,
+            solver,
+            X[a],
+            (y_all[sl], w_all[sl]),
+            (tau_all[a : a + n_w], acc_all[a : a + n_w]),
+            a,
+        )
+        windows.append(rec)
+        X[a + 1 : b + 1], T[a:b], A[a:b] = xs[1 : b - a + 1], tau[: b - a], acc[: b - a]
+        if progress is not None:
+            progress(i + 1, n_win)
+    return Plan(
+        t=h * np.arange(M + 1),
+        x=X,
+        tau=T,
+        accel=A,
+        grid_period=h,
+        windows=tuple(windows),
+        build_time_s=build_time,
+        n_variables=int(problem.w.numel()),
+        n_constraints=int(problem.g.numel()),
+    )
+
+
+def nominal_trajectory(config: Config, plan: Plan) -> np.ndarray:
+    """The plan's states on the control grid (M g + 1, nx): from each node, the
+    control-period stage model under that interval's held input (the nodes themselves
+    are the plan's)."""
+    dt = config.mpc.control_period
+    g = round(plan.grid_period / dt)
+    stage = build_stage_model(config)
+    L = stage.layouts
+    M = plan.tau.shape[0]
+    out = np.empty((M * g + 1, L.nx))
+    for j in range(M):
+        x = plan.x[j]
+        c = L.c.pack(tau=plan.tau[j], **({"a": plan.accel[j]} if L.gantry else {}))
+        for i in range(g):
+            out[j * g + i] = x
+            x = np.asarray(stage.F(x, c)).ravel()
+    out[-1] = plan.x[-1]
+    return out
+
+
+class PlanTracker:
+    """Plays a :class:`Plan` through the plant: each period the plan's torque and gantry
+    acceleration as feed-forward, plus the LQR law's correction toward the plan's
+    attitude, rate and (lag-augmented) gantry state; every command passes the shared
+    safety layer. A controller of the :class:`~atlas_mpc.controllers.Controller`
+    protocol (it takes the time from the window and needs no reference)."""
+
+    name = "optimum"
+
+    def __init__(self, config: Config, plan: Plan) -> None:
+        self.config = config
+        self.plan = plan
+        self._dt = config.mpc.control_period
+        self._g = round(plan.grid_period / self._dt)
+        self._nominal = nominal_trajectory(config, plan)
+        self._L = build_stage_model(config).layouts
+        self.K, _ = lqr_gain(config)
+        self.K_gantry = gantry_gain(config) if config.gantry.enabled else None
+        self._T = AtlasPlatform(config.platform, config.mpc.kinematics).torque_map
+        self.safety = SafetyCheck(config)
+        self.window_offsets = np.array([0.0])
+
+    def reset(self, state: PlatformState) -> None:
+        """Nothing to reset: the plan is fixed."""
+
+    def settings(self) -> dict:
+        return {"controller": "optimum", "plan": self.plan.summary()}
+
+    def step(self, state: PlatformState, window: ReferenceWindow) -> ControlStep:
+        t0 = time.perf_counter()
+        k = min(round(window.t / self._dt), self._nominal.shape[0] - 1)
+        j = min(k // self._g, self.plan.tau.shape[0] - 1)
+        X = self._L.x.unpack(self._nominal[k])
+        tau = self.plan.tau[j] + attitude_feedback(self.K, self._T, state, X["q"], X["omega"])
+        accel = np.zeros(3)
+        if self.K_gantry is not None:
+            lag = self.config.gantry.lag_time_constant
+            z, w = lag_augmented(state.p_G, state.v_G, state.a_G, lag)
+            e = np.vstack([z - X["p"], w - X["v"]])
+            accel = self.plan.accel[j] - (self.K_gantry @ e).ravel()
+        safe = self.safety.check(state, tau, accel)
+        return ControlStep(
+            tau=safe.tau,
+            accel_G=safe.accel_G,
+            step_time_ms=1e3 * (time.perf_counter() - t0),
+            status=f"limited ({safe.reason})" if safe.limited else "ok",
+            limited=safe.limited,
+        )
+
+
+def optimum_run(
+    config: Config, profile: Profile, progress: Callable[[int, int], None] | None = None
+) -> SimulationResult:
+    """The whole-profile optimum on ``profile`` (on the control grid), played through
+    the plant: the receding-horizon MPC with oracle preview first (the warm start), the
+    plan (:func:`optimal_plan`), then :class:`PlanTracker` in closed loop. ``run.json``'s
+    settings record the plan (windows, statuses, times, sizes) and the warm start's E."""
+    from atlas_mpc.controllers.mpc import MpcController
+    from atlas_mpc.metrics import cueing_score
+    from atlas_mpc.reference import source_for
+    from atlas_mpc.simulation import simulate
+
+    oracle = config.replace("mpc.preview", "oracle")
+    t0 = time.perf_counter()
+    warm = simulate(oracle, profile, MpcController(oracle), source=source_for(oracle, profile))
+    warm_time = time.perf_counter() - t0
+    plan = optimal_plan(config, profile, (warm.tau_cmd, warm.gantry_a_cmd))
+    tracker = PlanTracker(config, plan)
+    result = simulate(
+        config, profile, tracker, source=source_for(oracle, profile), progress=progress
+    )
+    score = cueing_score(
+        warm.f_B, warm.omega_B, warm.f_ref, warm.omega_ref, warm.dt, config.perception
+    )
+    result.settings.update(
+        optimum=config.to_dict()["optimum"],
+        warm_start={"controller": "mpc", "preview": "oracle", "E": score.E,
+                    "wall_time_s": warm_time},
+    )  # fmt: skip
+    return result
