@@ -127,6 +127,8 @@ def cue(
     """
     config = config or Config()
     check_controllers([controller])
+    if controller == "optimum":  # its grid must lie on the control periods
+        config.optimum.intervals_per_grid(config.mpc.control_period)
     if out_dir is not None:
         check_run_dir(out_dir, force=force)
     raw, profile = load_reference(profile_path, frame, config, sanity=sanity, vehicle=vehicle)
