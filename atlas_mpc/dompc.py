@@ -63,14 +63,23 @@ def stage_functions(problem: MpcProblem) -> dict[str, ca.Function]:
                 w[int(j)] = x_next[i]
         return w
 
+    PL = pr.parameters
+
     def p_with(k: int) -> ca.SX:
         Y = ca.SX.zeros(NY, N + 1)
         W = ca.SX.zeros(3, N + 1)
         Y[:, k] = y
         W[:, k] = wr
-        head = ca.vertcat(ca.SX.zeros(NX), ca.vec(Y), ca.vec(W), ca.DM(pr.sqrt_weights))
-        n_a = pr.p.numel() - head.numel() - (N + 1)  # a_start (unused here)
-        return ca.vertcat(head, ca.SX.zeros(n_a), ca.SX.ones(N + 1))  # full confidence
+        parts = {  # x0 and a_start unused here; full confidence
+            "x0": ca.SX.zeros(NX),
+            "y_ref": ca.vec(Y),
+            "omega_ref": ca.vec(W),
+            "sqrt_weights": ca.DM(pr.sqrt_weights),
+            "confidence": ca.SX.ones(N + 1),
+        }
+        if "a_start" in PL:
+            parts["a_start"] = ca.SX.zeros(3)
+        return PL.concat(parts)
 
     R = ca.Function("R", [pr.w, pr.p], [pr.residual])
     G = ca.Function("G", [pr.w, pr.p], [pr.g])
@@ -188,12 +197,10 @@ class DoMpcSolver:
         pr = self.problem
         N = pr.horizon_steps
         t0 = time.perf_counter()
-        NX = pr.layouts.nx
-        x0 = np.asarray(p[:NX], float)
-        off = NX
-        Y = np.asarray(p[off : off + NY * (N + 1)]).reshape(N + 1, NY)
-        off += NY * (N + 1)
-        W = np.asarray(p[off : off + 3 * (N + 1)]).reshape(N + 1, 3)
+        P = pr.parameters.unpack(np.asarray(p, float))
+        x0 = P["x0"]
+        Y = P["y_ref"].reshape(N + 1, NY)
+        W = P["omega_ref"].reshape(N + 1, 3)
         self._window = (Y, W)
         mpc = self._mpc
         try:

@@ -54,7 +54,7 @@ docs/design.md §10). The
 toward the centre, ``w_j`` its jerk; ``c_k`` (a parameter, 1 for a known future) the
 trust in the reference window at node k.
 
-Parameters ``p = [x̂_0 (nx), ŷref (6 × (N+1)), ω_ref (3 × (N+1)), √weights]``, with
+Parameters (named layout :func:`parameter_layout`) ``p = [x̂_0 (nx), ŷref (6 × (N+1)), ω_ref (3 × (N+1)), √weights]``, with
 the gantry ``a_start`` (3): the measured (lagged) gantry acceleration, where the first
 interval's servo transition starts (``a_prev`` is the last command, for the jerk), and
 ``√c`` (N+1), the trust in the window per node.
@@ -71,7 +71,7 @@ import numpy as np
 
 from atlas_mpc import _backend as Bk
 from atlas_mpc.config import Config
-from atlas_mpc.layout import OcpLayouts, ocp_layouts
+from atlas_mpc.layout import Layout, OcpLayouts, ocp_layouts
 from atlas_mpc.perception import VestibularModel
 from atlas_mpc.platform import AtlasPlatform
 from atlas_mpc.platform.contact import normal_force_map, worst_case_params
@@ -261,6 +261,8 @@ class MpcProblem:
     intervals: np.ndarray = field(default_factory=lambda: np.zeros(0))
     interval_periods: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
     stages: tuple[StageModel, ...] = ()
+    #: the named layout of ``p`` (:func:`parameter_layout`)
+    parameters: Layout | None = None
 
     def __post_init__(self) -> None:
         # warm-start shift by one control period on a possibly non-uniform grid: node j
@@ -296,19 +298,16 @@ class MpcProblem:
         residuals of each node (default 1: the window is the known future)."""
         L = self.layouts
         x0 = np.asarray(x0, dtype=float)
-        extra = np.zeros(0)
+        parts = {
+            "x0": x0 / self.x_scale,
+            "y_ref": y_ref,
+            "omega_ref": omega_ref,
+            "sqrt_weights": self.sqrt_weights,
+            "confidence": np.ones(self.horizon_steps + 1) if confidence is None else confidence,
+        }
         if L.gantry:
-            extra = x0[L.x["a_prev"]] if a_start is None else np.asarray(a_start, float)
-        return np.concatenate(
-            [
-                x0 / self.x_scale,
-                np.asarray(y_ref, float).ravel(),
-                np.asarray(omega_ref, float).ravel(),
-                self.sqrt_weights,
-                extra,
-                np.ones(self.horizon_steps + 1) if confidence is None else confidence,
-            ]
-        )
+            parts["a_start"] = x0[L.x["a_prev"]] if a_start is None else a_start
+        return self.parameters.pack(parts)
 
     def unpack(self, wopt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """States (N+1, nx) and torques (N, 3) [N·m] of a solution vector."""
@@ -372,115 +371,105 @@ class MpcProblem:
         return int(min(np.searchsorted(T, periods, side="right") - 1, self.horizon_steps - 1))
 
 
-def build_problem(
-    config: Config, *, constrained: bool = True, linearised_about_rest: bool = False
-) -> MpcProblem:
-    """Build the NLP of the module docstring from ``config``.
+def parameter_layout(L: OcpLayouts, N: int) -> Layout:
+    """The named layout of the parameter vector ``p`` (module docstring): the initial
+    state ``x0`` (nx, scaled as the NLP's states), ``y_ref`` (ravel of (N+1, 6)),
+    ``omega_ref`` (ravel of (N+1, 3)) [rad/s], ``sqrt_weights`` (:data:`WEIGHT_NAMES`),
+    with the gantry ``a_start`` (3) [m/s², G], and ``confidence`` (N+1)."""
+    blocks = [("x0", L.nx), ("y_ref", NY * (N + 1)), ("omega_ref", 3 * (N + 1)),
+              ("sqrt_weights", len(WEIGHT_NAMES))]  # fmt: skip
+    if L.gantry:
+        blocks.append(("a_start", 3))
+    blocks.append(("confidence", N + 1))
+    return Layout(tuple(blocks))
 
-    Parameters
-    ----------
-    constrained
-        ``False`` drops every inequality (skid, contact, wheel speed, the tilt-rate term,
-        torque bounds, gantry limits): the unconstrained problem used to cross-check
-        against LQ.
-    linearised_about_rest
-        Replace the stage model by its linearisation about upright rest.
-    """
+
+#: Constraint families, in the order of ``MpcProblem.g_groups``.
+GROUPS = ("initial", "dynamics", "skid", "contact", "wheel_speed", "recoverability",
+          "translation_contact")  # fmt: skip
+
+
+class _NlpParts:
+    """The NLP being assembled: variables with bounds, constraint rows with bounds and
+    family, residual entries, each with the stage it belongs to."""
+
+    def __init__(self, N: int) -> None:
+        self.w: list = []
+        self.lbw: list = []
+        self.ubw: list = []
+        self.g: list = []
+        self.lbg: list = []
+        self.ubg: list = []
+        self.res: list = []
+        self.groups: dict[str, list[int]] = {k: [] for k in GROUPS}
+        self.ng_stage = [0] * (N + 1)  # path constraints per stage (structured QP solvers)
+        self.g_stage: list[int] = []  # stage of every row of g
+        self.r_stage: list[int] = []  # stage of every residual entry
+        self.n_w = self.n_g = 0
+        self.stage = 0  # the stage being built
+
+    def var(self, sym: ca.SX, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        self.w.append(sym)
+        self.lbw.append(lo)
+        self.ubw.append(hi)
+        idx = np.arange(self.n_w, self.n_w + sym.numel())
+        self.n_w += sym.numel()
+        return idx
+
+    def con(self, expr: ca.SX, lo, hi, group: str) -> None:
+        n = expr.numel()
+        if group != "dynamics":
+            self.ng_stage[self.stage] += n
+        self.g_stage.extend([self.stage] * n)
+        self.g.append(expr)
+        self.lbg.append(np.broadcast_to(lo, (n,)).astype(float))
+        self.ubg.append(np.broadcast_to(hi, (n,)).astype(float))
+        self.groups[group].extend(range(self.n_g, self.n_g + n))
+        self.n_g += n
+
+    def residual(self, expr: ca.SX) -> None:
+        self.res.append(expr)
+        self.r_stage.extend([self.stage] * expr.numel())
+
+
+@dataclass(frozen=True)
+class _Limits:
+    """Every limit of the problem, for the worst friction and mass of their ranges."""
+
+    margin: float
+    torque_scale: float
+    N0: np.ndarray
+    G_tau: np.ndarray
+    G_acc: np.ndarray
+    N0_grav: np.ndarray | None
+    Jinv: np.ndarray
+    mu_r: float
+    normal_force_min: float
+    wheel_speed_max: float
+    tilt_rate_threshold: float
+    u_lo: np.ndarray
+    u_hi: np.ndarray
+    x_lo: np.ndarray
+    x_hi: np.ndarray
+    stroke: np.ndarray | None
+    a_brake: np.ndarray | None
+    translation_contact: bool
+
+
+def _limits(config: Config, stage: StageModel, constrained: bool) -> _Limits:
+    """Variable bounds and the skid, contact, wheel-speed and gantry data (docs/design.md
+    §4, §8): inputs bounded always, the gantry's stroke and velocity from stage 1 on."""
     mpc, plat, gan = config.mpc, config.platform, config.gantry
-    intervals = mpc.intervals
-    models = {
-        h: build_stage_model(config, h, linearised_about_rest=linearised_about_rest)
-        for h in sorted(set(intervals))
-    }
-    stage = models[intervals[0]]  # the first interval is one control period
     L = stage.layouts
-    nx, nu = L.nx, L.nu
-    N = mpc.horizon_steps
-    ts = plat.torque_max
     margin = 1.0 - mpc.constraint_margin
-    # skid and contact limits for the worst friction and mass of their uncertainty ranges
     design = worst_case_params(plat, mpc.friction_uncertainty, mpc.mass_uncertainty)
     geometry = stage.platform.geometry
     N0, G_tau, G_acc = normal_force_map(design, geometry)
-    Jinv = np.linalg.inv(stage.platform.J)
-    mu_r = design.friction_coefficient * design.wheel_radius
-    thr = config.perception.tilt_rate_threshold
-    x_scale = np.ones(nx)
-    x_scale[L.x["tau_prev"]] = ts
-
-    p_x0 = ca.SX.sym("x0", nx)
-    p_y = ca.SX.sym("y_ref", NY, N + 1)  # column k = stage k (ravel of (N+1, 6) row-major)
-    p_w = ca.SX.sym("w_ref", 3, N + 1)
-    # √weights are parameters, not constants: the compiled code does not depend on them,
-    # so a weight sweep reuses one compiled library
-    p_sw = ca.SX.sym("sqrt_weights", len(WEIGHT_NAMES))
-    # the gantry's actual (lagged) acceleration at the start of the first interval [m/s²]:
-    # the start of that interval's servo transition, while a_prev is the last command
-    p_a0 = ca.SX.sym("a_start", 3 if L.gantry else 0)
-    # trust in the reference window, per node (√ of the weight factor): 1 for a known
-    # future (oracle), fading over the horizon for a predicted one (controllers.mpc)
-    p_conf = ca.SX.sym("confidence", N + 1)
-    p = ca.vertcat(p_x0, ca.vec(p_y), ca.vec(p_w), p_sw, p_a0, p_conf)
-    sw = {name: p_sw[i] for i, name in enumerate(WEIGHT_NAMES)}
-
-    w_parts, lbw, ubw = [], [], []
-    g_parts, lbg, ubg = [], [], []
-    groups: dict[str, list[int]] = {
-        k: []
-        for k in (
-            "initial",
-            "dynamics",
-            "skid",
-            "contact",
-            "wheel_speed",
-            "recoverability",
-            "translation_contact",
-        )
-    }
-    x_index = np.zeros((N + 1, nx), dtype=int)
-    u_index = np.zeros((N, nu), dtype=int)
-    n_w = 0
-    n_g = 0
-
-    def add_var(sym: ca.SX, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-        nonlocal n_w
-        w_parts.append(sym)
-        lbw.append(lo)
-        ubw.append(hi)
-        idx = np.arange(n_w, n_w + sym.numel())
-        n_w += sym.numel()
-        return idx
-
-    ng_stage = [0] * (N + 1)  # path constraints per stage (structure-exploiting QP solvers)
-    g_stage: list[int] = []  # stage of every row of g
-    r_stage: list[int] = []  # stage of every residual entry
-    stage_k = 0
-
-    def add_con(expr: ca.SX, lo: np.ndarray, hi: np.ndarray, group: str) -> None:
-        nonlocal n_g
-        if group != "dynamics":
-            ng_stage[stage_k] += expr.numel()
-        g_stage.extend([stage_k] * expr.numel())
-        g_parts.append(expr)
-        lbg.append(np.broadcast_to(lo, (expr.numel(),)).astype(float))
-        ubg.append(np.broadcast_to(hi, (expr.numel(),)).astype(float))
-        groups[group].extend(range(n_g, n_g + expr.numel()))
-        n_g += expr.numel()
-
-    X = [ca.SX.sym(f"x_{k}", nx) for k in range(N + 1)]
-    U = [ca.SX.sym(f"u_{k}", nu) for k in range(N)]
-    res_parts: list[ca.SX] = []
-
-    def add_res(expr: ca.SX) -> None:
-        res_parts.append(expr)
-        r_stage.extend([stage_k] * expr.numel())
-
-    # variable bounds: inputs (torque, gantry acceleration) and, from stage 1 on, the
-    # gantry's stroke and velocity
-    u_lo, u_hi = np.full(nu, -np.inf), np.full(nu, np.inf)
+    u_lo, u_hi = np.full(L.nu, -np.inf), np.full(L.nu, np.inf)
+    x_lo, x_hi = np.full(L.nx, -np.inf), np.full(L.nx, np.inf)
     if constrained:
         u_lo[L.u["tau"]], u_hi[L.u["tau"]] = -margin, margin
-    x_lo, x_hi = np.full(nx, -np.inf), np.full(nx, np.inf)
+    stroke = a_brake = N0_grav = None
     if L.gantry:
         stroke = margin * gan.stroke_G
         vmax = margin * gan.velocity_max_G
@@ -494,113 +483,194 @@ def build_problem(
         # (N ≥ 0 at zero torque for the lightest platform): then the lightest is the
         # worst case for every skid and contact limit (docs/design.md §4)
         N0_grav = N0 - np.linalg.solve(geometry.normals, [0.0, 0.0, design.preload])
+    return _Limits(
+        margin=margin, torque_scale=plat.torque_max, N0=N0, G_tau=G_tau, G_acc=G_acc,
+        N0_grav=N0_grav, Jinv=np.linalg.inv(stage.platform.J),
+        mu_r=design.friction_coefficient * design.wheel_radius,
+        normal_force_min=plat.normal_force_min, wheel_speed_max=plat.wheel_speed_max,
+        tilt_rate_threshold=config.perception.tilt_rate_threshold, u_lo=u_lo, u_hi=u_hi,
+        x_lo=x_lo, x_hi=x_hi, stroke=stroke, a_brake=a_brake,
+        translation_contact=bool(L.gantry and mpc.mass_uncertainty > 0),
+    )  # fmt: skip
 
-    inf = np.full(nx, np.inf)
-    x_index[0] = add_var(X[0], -inf, inf)
+
+def _tracking_residuals(nlp, stage, P, sw, xk, XK, ctrl, k: int, cw: float) -> None:
+    """The reference-tracking residuals of node k, weighted by the trust in the window:
+    perceived specific force and angular velocity, and the raw rate (washout)."""
+    e = stage.Y(xk, ctrl) - P["y_ref"][:, k]
+    cr = cw * P["confidence"][k]
+    nlp.residual(cr * sw["weight_specific_force"] * e[0:3])
+    nlp.residual(cr * sw["weight_angular_velocity"] * e[3:6])
+    nlp.residual(cr * sw["weight_rate_tracking"] * (XK["omega"] - P["omega_ref"][:, k]))
+    if stage.layouts.gantry:  # the gantry's washout toward the centre
+        nlp.residual(cw * sw["weight_gantry_position"] * XK["p"])
+        nlp.residual(cw * sw["weight_gantry_velocity"] * XK["v"])
+
+
+def _input_residuals(nlp, lim, P, sw, XK, tau, a_c, k, h, cw, constrained) -> None:
+    """The input terms of interval k: torque, torque rate, gantry acceleration and jerk,
+    and the soft tilt-rate limit with its slack eliminated,
+    ``d(e) = max(0, |e| − θ̇_max)`` (docs/design.md §10)."""
+    nlp.residual(cw * sw["weight_torque"] * tau)
+    nlp.residual(cw * sw["weight_torque_rate"] * (tau - XK["tau_prev"]) / h)
+    if a_c is not None:
+        nlp.residual(cw * sw["weight_gantry_acceleration"] * a_c)
+        nlp.residual(cw * sw["weight_gantry_jerk"] * (a_c - XK["a_prev"]) / h)
+    if constrained:
+        thr = lim.tilt_rate_threshold
+        tilt_err = XK["omega"][0:2] - P["omega_ref"][0:2, k]
+        excess = ca.fmax(0.0, tilt_err - thr) + ca.fmax(0.0, -tilt_err - thr)
+        nlp.residual(cw * sw["weight_tilt_rate"] * excess)
+
+
+def _contact_rows(nlp, lim, tau, a_c, a_start) -> None:
+    """Skid ``|τ_i| ≤ (1 − m) μ r_z N_i`` and contact ``N_i ≥ N_min`` of one interval;
+    with the gantry at both ends of the servo's transition from ``a_start`` to ``a_c``
+    (``N`` is affine in the acceleration), and ``N_i(0, a) ≥ 0`` without preload."""
+    normal = ca.mtimes(ca.DM(lim.G_tau), tau) + ca.DM(lim.N0)
+    tau2 = tau
+    if a_c is not None:
+        normal = ca.vec(
+            ca.horzcat(
+                normal + ca.mtimes(ca.DM(lim.G_acc), a_c),
+                normal + ca.mtimes(ca.DM(lim.G_acc), a_start),
+            )
+        )
+        tau2 = ca.vertcat(tau, tau)
+    bound = lim.margin * lim.mu_r * normal
+    nlp.con(ca.vertcat(tau2 - bound, -tau2 - bound), -np.inf, 0.0, "skid")
+    nlp.con(normal, lim.normal_force_min, np.inf, "contact")
+    if lim.translation_contact:
+        accel_only = ca.mtimes(ca.DM(lim.G_acc), a_c) + ca.DM(lim.N0_grav)
+        nlp.con(accel_only, 0.0, np.inf, "translation_contact")
+
+
+def _node_rows(nlp, lim, XK, gantry: bool) -> None:
+    """Wheel speed ``|J⁻¹ R(q) Ω_B| ≤ ω_max`` and the gantry's recoverability of a node
+    (stages 1 … N)."""
+    R = quat_to_rotation(XK["q"])
+    omega_wheels = ca.mtimes(ca.DM(lim.Jinv), ca.mtimes(R, XK["omega"]))
+    nlp.con(omega_wheels, -lim.wheel_speed_max, lim.wheel_speed_max, "wheel_speed")
+    if gantry:
+        rec = recoverability(XK["p"], XK["v"], lim.stroke, lim.a_brake)
+        nlp.con(rec, -np.inf, 0.0, "recoverability")
+
+
+def _stage(nlp, models, stage, lim, P, sw, X, U, k, intervals, x_scale, constrained) -> None:
+    """Variables, gap constraint, cost and path constraints of stage k (of N)."""
+    L = stage.layouts
+    N = len(U)
+    nlp.stage = k
+    xk = X[k] * ca.DM(x_scale)  # physical units
+    XK = L.x.unpack(xk)
+    h = intervals[min(k, N - 1)]  # node N is weighted like the last interval
+    cw = math.sqrt(h / COST_INTERVAL)  # residual factor: the cost is Σ (h/COST_INTERVAL) ℓ
+    a_c = None
+    if k < N:
+        nlp.var(U[k], lim.u_lo, lim.u_hi)
+        UK = L.u.unpack(U[k])
+        tau = lim.torque_scale * UK["tau"]
+        a_c = UK.get("a")
+        ctrl = L.c.concat({"tau": tau, **({"a": a_c} if L.gantry else {})})
+        nlp.var(X[k + 1], lim.x_lo, lim.x_hi)
+        x_next = models[h].F(xk, ctrl)
+        nlp.con(x_next / ca.DM(x_scale) - X[k + 1], 0.0, 0.0, "dynamics")
+    else:
+        ctrl = ca.DM.zeros(L.c.size)
+    _tracking_residuals(nlp, stage, P, sw, xk, XK, ctrl, k, cw)
+    if k < N:
+        _input_residuals(nlp, lim, P, sw, XK, tau, a_c, k, h, cw, constrained)
+    if k == 0:  # a path constraint of stage 0, after its gap constraint (fatrop layout)
+        nlp.con(X[0] - P["x0"], 0.0, 0.0, "initial")
+    if not constrained:
+        return
+    if k < N:
+        a_start = (P["a_start"] if k == 0 else XK["a_prev"]) if L.gantry else None
+        _contact_rows(nlp, lim, tau, a_c, a_start)
+    if k >= 1:
+        _node_rows(nlp, lim, XK, L.gantry)
+
+
+def build_problem(
+    config: Config, *, constrained: bool = True, linearised_about_rest: bool = False
+) -> MpcProblem:
+    """Build the NLP of the module docstring from ``config``: per stage the variables and
+    the gap constraint, the tracking and input residuals (:func:`_tracking_residuals`,
+    :func:`_input_residuals`), the skid and contact rows (:func:`_contact_rows`) and the
+    wheel-speed and gantry rows (:func:`_node_rows`).
+
+    Parameters
+    ----------
+    constrained
+        ``False`` drops every inequality (skid, contact, wheel speed, the tilt-rate term,
+        torque bounds, gantry limits): the unconstrained problem used to cross-check
+        against LQ.
+    linearised_about_rest
+        Replace the stage model by its linearisation about upright rest.
+    """
+    mpc = config.mpc
+    intervals = mpc.intervals
+    models = {
+        h: build_stage_model(config, h, linearised_about_rest=linearised_about_rest)
+        for h in sorted(set(intervals))
+    }
+    stage = models[intervals[0]]  # the first interval is one control period
+    L = stage.layouts
+    N = mpc.horizon_steps
+    lim = _limits(config, stage, constrained)
+    x_scale = np.ones(L.nx)
+    x_scale[L.x["tau_prev"]] = lim.torque_scale
+    # √weights are parameters, not constants: the compiled code does not depend on them,
+    # so a weight sweep reuses one compiled library. a_start: the gantry's actual (lagged)
+    # acceleration at the start of the first interval (a_prev is the last command);
+    # confidence: the trust in the reference window per node (√ of the weight factor)
+    layout = parameter_layout(L, N)
+    p = ca.SX.sym("p", layout.size)
+    P = layout.unpack(p)
+    P["y_ref"] = ca.reshape(P["y_ref"], NY, N + 1)  # column k = node k
+    P["omega_ref"] = ca.reshape(P["omega_ref"], 3, N + 1)
+    sw = {name: P["sqrt_weights"][i] for i, name in enumerate(WEIGHT_NAMES)}
+    nlp = _NlpParts(N)
+    X = [ca.SX.sym(f"x_{k}", L.nx) for k in range(N + 1)]
+    U = [ca.SX.sym(f"u_{k}", L.nu) for k in range(N)]
+    inf = np.full(L.nx, np.inf)
+    nlp.var(X[0], -inf, inf)
     for k in range(N + 1):
-        stage_k = k
-        xk = X[k] * ca.DM(x_scale)  # physical units
-        XK = L.x.unpack(xk)
-        h = intervals[min(k, N - 1)]  # node N is weighted like the last interval
-        cw = math.sqrt(h / COST_INTERVAL)  # residual factor: the cost is Σ (h/COST_INTERVAL) ℓ
-        if k < N:
-            u_index[k] = add_var(U[k], u_lo, u_hi)
-            UK = L.u.unpack(U[k])
-            tau = ts * UK["tau"]
-            a_c = UK.get("a")
-            ctrl = L.c.concat({"tau": tau, **({"a": a_c} if L.gantry else {})})
-            x_index[k + 1] = add_var(X[k + 1], x_lo, x_hi)
-            x_next = models[h].F(xk, ctrl)
-            add_con(x_next / ca.DM(x_scale) - X[k + 1], 0.0, 0.0, "dynamics")
-        else:
-            tau = ca.DM.zeros(3)
-            a_c = ca.DM.zeros(3) if L.gantry else None
-            ctrl = ca.DM.zeros(L.c.size)
-        # stage cost: weighted least squares, cost = Σ r² (r kept for Gauss–Newton)
-        e = stage.Y(xk, ctrl) - p_y[:, k]
-        cr = cw * p_conf[k]  # the reference-tracking terms, weighted by the trust in it
-        add_res(cr * sw["weight_specific_force"] * e[0:3])
-        add_res(cr * sw["weight_angular_velocity"] * e[3:6])
-        add_res(cr * sw["weight_rate_tracking"] * (XK["omega"] - p_w[:, k]))
-        if L.gantry:
-            add_res(cw * sw["weight_gantry_position"] * XK["p"])
-            add_res(cw * sw["weight_gantry_velocity"] * XK["v"])
-        if k < N:
-            add_res(cw * sw["weight_torque"] * tau)
-            add_res(cw * sw["weight_torque_rate"] * (tau - XK["tau_prev"]) / h)
-            if L.gantry:
-                add_res(cw * sw["weight_gantry_acceleration"] * a_c)
-                add_res(cw * sw["weight_gantry_jerk"] * (a_c - XK["a_prev"]) / h)
-            if constrained:
-                # the soft tilt-rate limit, its slack eliminated: d(e) = max(0, |e| − θ̇_max)
-                tilt_err = XK["omega"][0:2] - p_w[0:2, k]
-                excess = ca.fmax(0.0, tilt_err - thr) + ca.fmax(0.0, -tilt_err - thr)
-                add_res(cw * sw["weight_tilt_rate"] * excess)
-        if k == 0:  # a path constraint of stage 0, after its gap constraint (fatrop layout)
-            add_con(X[0] - p_x0, 0.0, 0.0, "initial")
-        if not constrained:
-            continue
-        # path constraints of stage k
-        if k < N:
-            normal = ca.mtimes(ca.DM(G_tau), tau) + ca.DM(N0)
-            if L.gantry:
-                # the servo moves the centre acceleration from the previous command to
-                # this one during the period; N is affine in it, so the torque must meet
-                # the limits at both ends
-                a_start = p_a0 if k == 0 else XK["a_prev"]
-                normal = ca.horzcat(
-                    normal + ca.mtimes(ca.DM(G_acc), a_c),
-                    normal + ca.mtimes(ca.DM(G_acc), a_start),
-                )
-                normal = ca.vec(normal)
-                tau2 = ca.vertcat(tau, tau)
-            else:
-                tau2 = tau
-            lim = margin * mu_r * normal
-            add_con(ca.vertcat(tau2 - lim, -tau2 - lim), -np.inf, 0.0, "skid")
-            add_con(normal, plat.normal_force_min, np.inf, "contact")
-            if L.gantry and mpc.mass_uncertainty > 0:
-                add_con(
-                    ca.mtimes(ca.DM(G_acc), a_c) + ca.DM(N0_grav),
-                    0.0,
-                    np.inf,
-                    "translation_contact",
-                )
-        if k >= 1:
-            R = quat_to_rotation(XK["q"])
-            omega_wheels = ca.mtimes(ca.DM(Jinv), ca.mtimes(R, XK["omega"]))
-            add_con(omega_wheels, -plat.wheel_speed_max, plat.wheel_speed_max, "wheel_speed")
-            if L.gantry:
-                add_con(
-                    recoverability(XK["p"], XK["v"], stroke, a_brake),
-                    -np.inf,
-                    0.0,
-                    "recoverability",
-                )
+        _stage(nlp, models, stage, lim, P, sw, X, U, k, intervals, x_scale, constrained)
+    return _problem(nlp, config, models, stage, layout, p, x_scale, lim.torque_scale)
 
-    residual = ca.vertcat(*res_parts)
+
+def _problem(nlp, config, models, stage, layout, p, x_scale, ts) -> MpcProblem:
+    mpc = config.mpc
+    N, L = mpc.horizon_steps, stage.layouts
+    # variables are ordered x_0, u_0, x_1, u_1, …, x_N
+    stride = L.nx + L.nu
+    x_index = np.array([k * stride + np.arange(L.nx) for k in range(N + 1)], dtype=int)
+    u_index = np.array([k * stride + L.nx + np.arange(L.nu) for k in range(N)], dtype=int)
+    residual = ca.vertcat(*nlp.res)
     return MpcProblem(
-        w=ca.vertcat(*w_parts),
+        w=ca.vertcat(*nlp.w),
         p=p,
         f=ca.sumsqr(residual),
         residual=residual,
-        g=ca.vertcat(*g_parts),
-        lbw=np.concatenate(lbw),
-        ubw=np.concatenate(ubw),
-        lbg=np.concatenate(lbg),
-        ubg=np.concatenate(ubg),
+        g=ca.vertcat(*nlp.g),
+        lbw=np.concatenate(nlp.lbw),
+        ubw=np.concatenate(nlp.ubw),
+        lbg=np.concatenate(nlp.lbg),
+        ubg=np.concatenate(nlp.ubg),
         x_index=x_index,
-        u_index=u_index,
-        g_groups={k: np.asarray(v, dtype=int) for k, v in groups.items()},
+        u_index=u_index.reshape(N, L.nu),
+        g_groups={k: np.asarray(v, dtype=int) for k, v in nlp.groups.items()},
         torque_scale=ts,
         horizon_steps=N,
-        path_constraints_per_stage=tuple(ng_stage),
-        g_stage=np.asarray(g_stage, dtype=int),
-        residual_stage=np.asarray(r_stage, dtype=int),
+        path_constraints_per_stage=tuple(nlp.ng_stage),
+        g_stage=np.asarray(nlp.g_stage, dtype=int),
+        residual_stage=np.asarray(nlp.r_stage, dtype=int),
         sqrt_weights=np.sqrt([getattr(mpc, name) for name in WEIGHT_NAMES]),
         stage=stage,
         x_scale=x_scale,
-        intervals=np.asarray(intervals, dtype=float),
+        intervals=np.asarray(mpc.intervals, dtype=float),
         interval_periods=np.asarray(mpc.interval_periods, dtype=int),
-        stages=tuple(models[h] for h in intervals),
+        stages=tuple(models[h] for h in mpc.intervals),
+        parameters=layout,
     )

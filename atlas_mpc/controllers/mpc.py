@@ -294,7 +294,7 @@ class MpcController:
             w0 = pr.initial_guess(x0)
         else:
             w0 = self._w.copy()
-            w0[pr.x_index[0]] = p[: L.nx]  # the packed (scaled) initial state
+            w0[pr.x_index[0]] = p[pr.parameters["x0"]]  # the packed (scaled) initial state
         res = self._solve(p, w0)
         self.last_solution = res
         # the budget is the wall clock of the step so far, not the solver's own report;
