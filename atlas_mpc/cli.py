@@ -123,7 +123,9 @@ def _cmd_optimise(args: argparse.Namespace) -> int:
     print(f"optimum: {plan['intervals']} intervals of {plan['grid_period']:g} s in "
           f"{len(plan['windows'])} window(s) of {plan['variables_per_window']} variables; "
           f"build {plan['build_time_s']:.1f} s, IPOPT {plan['solve_time_s']:.1f} s; "
-          f"E {E:.4f} against {warm['E']:.4f} for the MPC with oracle preview "
+          f"E {E:.4f} played back by {run.result.settings['playback']} tracking (the plan "
+          f"itself {run.result.settings['plan_E']:.4f} under the model) against "
+          f"{warm['E']:.4f} for the MPC with oracle preview "
           f"({100 * (warm['E'] / E - 1):+.1f} %)")  # fmt: skip
     if args.report:
         print(f"report: {Path(out) / 'report.html'}")

@@ -842,8 +842,15 @@ class OptimumParams:
     overlap: float = 3.0  # of each window, the last this much is solved again by the next
     max_iter: int = 500  # IPOPT iterations per window
     tol: float = 1e-6  # IPOPT tolerance
+    # the plan keeps this share of every limit (beyond mpc.constraint_margin) for the
+    # playback's correction: a plan riding the limits leaves the correction nothing
+    tracking_margin: float = 0.04
 
     def __post_init__(self) -> None:
+        tm = _finite_positive("optimum.tracking_margin", self.tracking_margin, allow_zero=True)
+        if tm >= 0.5:
+            raise ConfigError("must be below 0.5", field="optimum.tracking_margin", value=tm)
+        object.__setattr__(self, "tracking_margin", tm)
         for name in ("grid_period", "window", "tol"):
             object.__setattr__(self, name, _finite_positive(f"optimum.{name}", getattr(self, name)))
         ov = _finite_positive("optimum.overlap", self.overlap, allow_zero=True)

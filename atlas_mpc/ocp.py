@@ -54,7 +54,8 @@ docs/design.md §10). The
 toward the centre, ``w_j`` its jerk; ``c_k`` (a parameter, 1 for a known future) the
 trust in the reference window at node k.
 
-Parameters (named layout :func:`parameter_layout`) ``p = [x̂_0 (nx), ŷref (6 × (N+1)), ω_ref (3 × (N+1)), √weights]``, with
+Parameters (the named layout :func:`parameter_layout`)
+``p = [x̂_0 (nx), ŷref (6 × (N+1)), ω_ref (3 × (N+1)), √weights]``, with
 the gantry ``a_start`` (3): the measured (lagged) gantry acceleration, where the first
 interval's servo transition starts (``a_prev`` is the last command, for the jerk), and
 ``√c`` (N+1), the trust in the window per node.

@@ -20,8 +20,8 @@ The formulation (docs/design.md §12)
   horizon each kept part still sees; the seam test (tests/test_optimum.py) shows it
   does not matter (E within 0.5 % of a single solve).
 * **Warm start.** The receding-horizon MPC with oracle preview is run first in closed
-  loop; its commands, averaged over each interval and rolled out through the stage
-  model from each window's initial state, are IPOPT's initial guess.
+  loop; its states at the nodes (:func:`warm_states`) and its commands averaged over
+  each interval are IPOPT's initial guess (multiple shooting closes the gaps).
 * **Playback.** The plan's commands are played through the same plant as every other
   controller (:class:`PlanTracker`), the plan's torques and gantry accelerations as
   feed-forward with the LQR law's correction where the plant departs from the plan, and
@@ -103,9 +103,14 @@ class Plan:
         }
 
 
-def _window_config(config: Config, intervals: int, h: float) -> Config:
-    """The MPC's configuration with a uniform grid of ``intervals`` intervals of ``h``."""
-    return config.replace("mpc.horizon_steps", intervals, "mpc.control_period", h, "mpc.dt", h)
+def _window_config(config: Config, intervals: int, g: int) -> Config:
+    """The MPC's configuration with a uniform grid of ``intervals`` intervals of ``g``
+    control periods, the sphere's RK4 taking one step per control period (an offline
+    plan must be as accurate as the plant it is played on: one 50 ms step drifts by
+    degrees in a fast roll)."""
+    h = g * config.mpc.control_period
+    return config.replace("mpc.horizon_steps", intervals, "mpc.control_period", h, "mpc.dt", h,
+                          "mpc.rk4_substeps", g)  # fmt: skip
 
 
 def perceived_reference(config: Config, profile: Profile, g: int, M: int):
@@ -131,15 +136,45 @@ def interval_means(values: np.ndarray, g: int, M: int) -> np.ndarray:
     return out
 
 
+def warm_states(config: Config, run: SimulationResult, g: int, n_nodes: int) -> np.ndarray:
+    """The closed-loop run's states at the grid's nodes (n_nodes, nx), in the OCP's
+    layout and physical units (the last repeated past its end): attitude, body rates,
+    the lag-augmented gantry states (docs/design.md §8), the vestibular state of the
+    platform's motion (eq 28–33 on the run's head specific force and body rates) and
+    the previous commands. Multiple shooting starts from these as they are; the gaps
+    between them are IPOPT's to close."""
+    stage = build_stage_model(config)
+    L, vest = stage.layouts, stage.vestibular
+    u_v = np.column_stack([run.f_B, run.omega_B])
+    x_v = vest.states(u_v, vest.steady_state(u_v[0]))[: u_v.shape[0]]
+    k = np.minimum(g * np.arange(n_nodes), run.t.size - 1)
+    prev = np.maximum(k - 1, 0)
+    parts = {
+        "q": run.q[k] / np.linalg.norm(run.q[k], axis=1, keepdims=True),
+        "omega": run.omega_B[k],
+        "x_v": x_v[k],
+        "tau_prev": np.where((k > 0)[:, None], run.tau_cmd[prev], 0.0),
+    }
+    if L.gantry:
+        lag = config.gantry.lag_time_constant
+        parts["p"], parts["v"] = lag_augmented(
+            run.gantry_p[k], run.gantry_v[k], run.gantry_a[k], lag
+        )
+        parts["a_prev"] = np.where((k > 0)[:, None], run.gantry_a_cmd[prev], 0.0)
+    X = np.empty((n_nodes, L.nx))
+    for name, v in parts.items():
+        X[:, L.x[name]] = v
+    return X
+
+
 def rollout(problem: MpcProblem, x0: np.ndarray, taus: np.ndarray, accels: np.ndarray):
     """States (N+1, nx) of the stage model from ``x0`` under the inputs held per interval."""
     L = problem.layouts
-    F = problem.stage.F
     xs = np.empty((taus.shape[0] + 1, L.nx))
     xs[0] = x0
     for j in range(taus.shape[0]):
         c = L.c.pack(tau=taus[j], **({"a": accels[j]} if L.gantry else {}))
-        xs[j + 1] = np.asarray(F(xs[j], c)).ravel()
+        xs[j + 1] = np.asarray(problem.stage.F(xs[j], c)).ravel()
     return xs
 
 
@@ -148,26 +183,32 @@ def _solve_window(
     solver: NlpSolver,
     x0: np.ndarray,
     ref: tuple[np.ndarray, np.ndarray],
-    guess: tuple[np.ndarray, np.ndarray],
+    guess: tuple[np.ndarray, np.ndarray, np.ndarray],
     start: int,
 ) -> tuple[WindowSolve, np.ndarray, np.ndarray, np.ndarray]:
-    """One window from ``x0`` (physical): its record, states, torques and accelerations."""
+    """One window from ``x0`` (physical), from the guess ``(states (N+1, nx), torques,
+    accelerations)``: its record, states, torques and accelerations."""
     p = problem.pack_parameters(x0, ref[0], ref[1])
-    taus, accels = guess
-    w0 = problem.guess(rollout(problem, x0, taus, accels), taus, accels)
+    xs, taus, accels = guess
+    xs = xs.copy()
+    xs[0] = x0
+    w0 = problem.guess(xs, taus, accels)
     res: SolveResult = solver.solve(p, w0)
     cost0 = float(problem.cost(w0, p))
-    use = res.success and np.all(np.isfinite(res.w)) and res.cost <= cost0
-    w = res.w if use else w0  # IPOPT never hands back a plan worse than its start
+    use = res.success and bool(np.all(np.isfinite(res.w)))
+    if use:
+        w = res.w
+    else:  # the warm start's inputs rolled out: a plan the model can follow, gap-free
+        w = problem.guess(rollout(problem, x0, taus, accels), taus, accels)
     xs, tau = problem.unpack(w)
     record = WindowSolve(
         start=start,
         intervals=problem.horizon_steps,
-        status=res.status if use else f"{res.status} (warm start kept)",
+        status=res.status if use else f"{res.status} (the warm start's inputs kept)",
         success=bool(use),
         iterations=res.iterations,
         solve_time_s=res.solve_time_s,
-        cost=float(res.cost if use else cost0),
+        cost=float(res.cost) if use else float(problem.cost(w, p)),
         warm_start_cost=cost0,
     )
     return record, xs, tau, problem.accelerations(w)
@@ -176,7 +217,7 @@ def _solve_window(
 def optimal_plan(
     config: Config,
     profile: Profile,
-    warm: tuple[np.ndarray, np.ndarray],
+    warm: SimulationResult,
     progress: Callable[[int, int], None] | None = None,
 ) -> Plan:
     """Solve the whole-profile problem on ``profile`` (on the control grid).
@@ -184,8 +225,8 @@ def optimal_plan(
     Parameters
     ----------
     warm
-        The receding-horizon run's commands per control period: torques (n, 3) [N·m]
-        and gantry accelerations (n, 3) [m/s², G] (the warm start).
+        The receding-horizon MPC's closed-loop run on ``profile`` (the warm start: its
+        states at the nodes, its commands averaged over each interval).
     """
     s = config.optimum
     dt = config.mpc.control_period
@@ -195,7 +236,7 @@ def optimal_plan(
     n_w = min(M, max(1, round(s.window / h)))
     keep = n_w if n_w == M else max(1, n_w - round(s.overlap / h))
     t0 = time.perf_counter()
-    problem = build_problem(_window_config(config, n_w, h))
+    problem = build_problem(_window_config(config, n_w, g))
     params = dataclasses.replace(
         config.solver, max_iter=s.max_iter, tol=s.tol, time_budget_ms=math.inf
     )
@@ -203,8 +244,9 @@ def optimal_plan(
     build_time = time.perf_counter() - t0
     n_win = 1 if n_w == M else math.ceil((M - n_w) / keep) + 1
     y_all, w_all = perceived_reference(config, profile, g, M + n_w)
-    tau_all = interval_means(warm[0], g, M + n_w)
-    acc_all = interval_means(warm[1], g, M + n_w)
+    x_all = warm_states(config, warm, g, M + n_w + 1)
+    tau_all = interval_means(warm.tau_cmd, g, M + n_w)
+    acc_all = interval_means(warm.gantry_a_cmd, g, M + n_w)
     X = np.empty((M + 1, problem.layouts.nx))
     X[0] = rest_state(build_stage_model(config))
     T, A = np.empty((M, 3)), np.empty((M, 3))
@@ -218,7 +260,7 @@ def optimal_plan(
             solver,
             X[a],
             (y_all[sl], w_all[sl]),
-            (tau_all[a : a + n_w], acc_all[a : a + n_w]),
+            (x_all[sl], tau_all[a : a + n_w], acc_all[a : a + n_w]),
             a,
         )
         windows.append(rec)
@@ -308,15 +350,68 @@ class PlanTracker:
         )
 
 
+def plan_motion(config: Config, plan: Plan, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The plan's own head specific force [m/s², B] and body rates [rad/s] on the control
+    grid (n, 3) each: the vestibular input of its nominal trajectory (eq 28 of
+    docs/design.md §5)."""
+    stage = build_stage_model(config)
+    L = stage.layouts
+    nom = nominal_trajectory(config, plan)
+    g = round(plan.grid_period / config.mpc.control_period)
+    j = np.minimum(np.arange(n) // g, plan.tau.shape[0] - 1)
+    k = np.minimum(np.arange(n), nom.shape[0] - 1)
+    C = np.zeros((n, L.c.size))
+    C[:, L.c["tau"]] = plan.tau[j]
+    if L.gantry:
+        C[:, L.c["a"]] = plan.accel[j]
+    u_v = np.asarray(stage.vestibular_input.map(n)(nom[k].T, C.T)).T
+    return u_v[:, :3], u_v[:, 3:]
+
+
+def _score(run: SimulationResult, config: Config, profile: Profile) -> float:
+    from atlas_mpc.metrics import cueing_score
+
+    return float(
+        cueing_score(run.f_B, run.omega_B, profile.f_ref, profile.omega_ref, run.dt,
+                     config.perception).E
+    )  # fmt: skip
+
+
+def _playbacks(config: Config, profile: Profile, plan: Plan, progress) -> dict:
+    """The plan played through the plant two ways: ``lqr`` (:class:`PlanTracker`: the
+    plan's commands with the LQR correction) and ``mpc`` (the MPC with oracle preview
+    whose reference is the plan's own motion, :func:`plan_motion`: it re-plans every
+    period, so it recovers where saturation drives the plant off the plan). Each
+    ``(result, E against the vehicle's reference)``."""
+    from atlas_mpc.controllers.mpc import MpcController
+    from atlas_mpc.profiles import Profile as _Profile
+    from atlas_mpc.reference import source_for
+    from atlas_mpc.simulation import simulate
+
+    oracle = config.replace("mpc.preview", "oracle")
+    lqr = simulate(config, profile, PlanTracker(config, plan),
+                   source=source_for(oracle, profile), progress=progress)  # fmt: skip
+    f, w = plan_motion(config, plan, profile.t.size)
+    motion = _Profile(t=profile.t, f_ref=f, omega_ref=w, path=profile.path)
+    mpc = simulate(oracle, motion, MpcController(oracle), source=source_for(oracle, motion))
+    mpc = dataclasses.replace(mpc, f_ref=profile.f_ref, omega_ref=profile.omega_ref,
+                              controller="optimum")  # fmt: skip
+    return {name: (r, _score(r, config, profile)) for name, r in (("lqr", lqr), ("mpc", mpc))}
+
+
 def optimum_run(
     config: Config, profile: Profile, progress: Callable[[int, int], None] | None = None
 ) -> SimulationResult:
     """The whole-profile optimum on ``profile`` (on the control grid), played through
-    the plant: the receding-horizon MPC with oracle preview first (the warm start), the
-    plan (:func:`optimal_plan`), then :class:`PlanTracker` in closed loop. ``run.json``'s
-    settings record the plan (windows, statuses, times, sizes) and the warm start's E."""
+    the plant.
+
+    The receding-horizon MPC with oracle preview runs first (the warm start); then the
+    plan (:func:`optimal_plan`, with ``optimum.tracking_margin`` of every limit left to
+    the correction), played back both ways of :func:`_playbacks`; the better of the two
+    by E is the run. ``run.json``'s settings record the plan (windows, statuses, times,
+    sizes), its own E under the model (``plan_E``: the bound), both playbacks' E and the
+    warm start's E."""
     from atlas_mpc.controllers.mpc import MpcController
-    from atlas_mpc.metrics import cueing_score
     from atlas_mpc.reference import source_for
     from atlas_mpc.simulation import simulate
 
@@ -324,17 +419,16 @@ def optimum_run(
     t0 = time.perf_counter()
     warm = simulate(oracle, profile, MpcController(oracle), source=source_for(oracle, profile))
     warm_time = time.perf_counter() - t0
-    plan = optimal_plan(config, profile, (warm.tau_cmd, warm.gantry_a_cmd))
-    tracker = PlanTracker(config, plan)
-    result = simulate(
-        config, profile, tracker, source=source_for(oracle, profile), progress=progress
-    )
-    score = cueing_score(
-        warm.f_B, warm.omega_B, warm.f_ref, warm.omega_ref, warm.dt, config.perception
-    )
-    result.settings.update(
-        optimum=config.to_dict()["optimum"],
-        warm_start={"controller": "mpc", "preview": "oracle", "E": score.E,
-                    "wall_time_s": warm_time},
-    )  # fmt: skip
-    return result
+    margin = config.mpc.constraint_margin + config.optimum.tracking_margin
+    plan = optimal_plan(config.replace("mpc.constraint_margin", margin), profile, warm)
+    f, w = plan_motion(config, plan, profile.t.size)
+    plan_E = _score(dataclasses.replace(warm, f_B=f, omega_B=w), config, profile)
+    runs = _playbacks(config, profile, plan, progress)
+    chosen = min(runs, key=lambda k: runs[k][1])
+    result = runs[chosen][0]
+    warm_start = {"controller": "mpc", "preview": "oracle", "E": _score(warm, config, profile),
+                  "wall_time_s": warm_time}  # fmt: skip
+    settings = {"controller": "optimum", "plan": plan.summary(), "playback": chosen,
+                "plan_E": plan_E, "playback_E": {k: v[1] for k, v in runs.items()},
+                "optimum": config.to_dict()["optimum"], "warm_start": warm_start}  # fmt: skip
+    return dataclasses.replace(result, settings=settings)
