@@ -60,6 +60,8 @@ def one_profile(name: str, config: Config) -> dict:
             out["optimum_windows"] = len(plan["windows"])
             out["optimum_variables"] = plan["variables_per_window"]
             out["optimum_success"] = plan["success"]
+            out["optimum_plan_E"] = r.settings["plan_E"]
+            out["optimum_playback"] = r.settings["playback"]
     return out
 
 
@@ -72,9 +74,9 @@ def main() -> None:
     config = Config()
     names = args.profiles or [b.name for b in bundled_profiles()]
     data = json.loads(args.json.read_text()) if args.json and args.json.exists() else {}
-    print("| profile | optimum | oracle | predict | hold | decay | best baseline | "
+    print("| profile | plan (model) | optimum | oracle | predict | hold | decay | best baseline | "
           "oracle above optimum | optimise [s] | windows × variables |")  # fmt: skip
-    print("|---|" + "---|" * 9)
+    print("|---|" + "---|" * 10)
     for name in names:
         if name not in data:
             data[name] = one_profile(name, config)
@@ -82,7 +84,8 @@ def main() -> None:
                 args.json.write_text(json.dumps(data, indent=1))
         d = data[name]
         base = min(d["still"], d["lqr"], d["washout"])
-        print(f"| {name} | {d['optimum']:.3f} | {d['oracle']:.3f} | {d['predict']:.3f} | "
+        print(f"| {name} | {d['optimum_plan_E']:.3f} | {d['optimum']:.3f} | {d['oracle']:.3f} | "
+              f"{d['predict']:.3f} | "
               f"{d['hold']:.3f} | {d['decay']:.3f} | {base:.3f} | "
               f"{100 * (d['oracle'] / d['optimum'] - 1):+.1f} % | {d['optimum_wall_s']:.0f} | "
               f"{d['optimum_windows']} × {d['optimum_variables']} |", flush=True)  # fmt: skip
