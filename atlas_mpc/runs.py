@@ -111,7 +111,8 @@ def _write_csv(path: Path, header: list[str], data: np.ndarray) -> None:
 
 #: The files of a run directory; a directory holding these and nothing else is an
 #: earlier run, which ``force=True`` may replace.
-RUN_FILES = ("commands.csv", "trajectory.csv", "run.json", "report.html", "reference.csv")
+RUN_FILES = ("commands.csv", "trajectory.csv", "run.json", "report.html", "reference.csv",
+             "failed_qps")  # fmt: skip
 
 
 def is_run_dir(d: Path) -> bool:
@@ -162,6 +163,13 @@ def fill_run_dir(
         "metrics": metrics.to_dict(),
         **(extra or {}),
     }
+    if result.failed_qps:  # the QPs that failed, to be solved again offline (atlas_mpc.qp)
+        from atlas_mpc.qp import FailedQps
+
+        kept = FailedQps()
+        for qp in result.failed_qps:
+            kept.add(qp)
+        run["failed_qps"] = [str(f.relative_to(d)) for f in kept.save(d / "failed_qps")]
     (d / "run.json").write_text(dumps_json(run), encoding="utf-8")
     if reference is not None:
         from atlas_mpc.profilegen.writer import write_profile_csv

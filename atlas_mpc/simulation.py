@@ -228,6 +228,8 @@ class SimulationResult:
     gantry_v: np.ndarray | None = None
     gantry_a: np.ndarray | None = None
     gantry_a_cmd: np.ndarray | None = None
+    #: the controller's QPs that failed (the last few, :class:`atlas_mpc.qp.SavedQp`)
+    failed_qps: tuple = ()
 
     def __post_init__(self) -> None:
         for name in ("gantry_p", "gantry_v", "gantry_a", "gantry_a_cmd"):
@@ -433,9 +435,11 @@ def simulate(
                 progress(k + 1, n)
             collect(k)
             check_stop()  # an interrupt a library call swallowed ends the run here
-    return rec.result(
+    result = rec.result(
         profile.t, profile.f_ref, profile.omega_ref, controller.name, dt, controller.settings()
     )
+    failed = getattr(controller, "failed_qps", None)  # optional in the protocol
+    return dataclasses.replace(result, failed_qps=tuple(failed())) if failed else result
 
 
 def replay_commands(

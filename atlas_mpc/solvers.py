@@ -9,7 +9,6 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from atlas_mpc.codegen import BufferedFunction, compiled
 from atlas_mpc.config import SolverParams
 from atlas_mpc.errors import ConfigError
 from atlas_mpc.ocp import MpcProblem
@@ -166,20 +165,15 @@ class NlpSolver:
         )
 
 
-#: Cold start of the real-time iteration: SQP iterations, QP iterations, and the
-#: step size [scaled units] below which it counts as converged.
+#: Cold start of the real-time iteration: SQP iterations and the step size [scaled
+#: units] below which it counts as converged.
 COLD_SQP_ITERATIONS = 10
-COLD_QP_ITERATIONS = 1000
 COLD_STEP_TOL = 1e-6
-#: Largest violation of the linearised constraints [scaled units] with which an
-#: hpipm iterate stopped at its iteration limit is still used.
-QP_FEASIBILITY_TOL = 1e-6
 
 
 class RtiSolver:
-    """SQP real-time iteration: Gauss–Newton QPs, condensed and solved by DAQP
-    (:mod:`atlas_mpc.condensing`, ``params.qp_solver = "daqp"``) or solved sparse by
-    hpipm with the OCP structure (``"hpipm"``).
+    """SQP real-time iteration: the SQP driver over a QP back-end (:mod:`atlas_mpc.qp`:
+    the condensed DAQP one, ``params.qp_solver = "daqp"``, or the sparse hpipm one).
 
     Each call linearises the NLP at the (shifted) previous solution and solves
 
@@ -188,80 +182,32 @@ class RtiSolver:
     with ``H = 2 Jᵣᵀ Jᵣ`` (Gauss–Newton: the cost is ``‖r‖²``), ``q = 2 Jᵣᵀ r``,
     ``A = ∂g/∂w``; ``w ← w + Δw``. ``params.sqp_iterations`` QPs per call (1 is the
     classical RTI); iterating stops early when ``params.time_budget_ms`` is spent,
-    and the last full step is the result. hpipm receives the stage dimensions
-    (``N``, ``nx``, ``nu``, ``ng``), which the problem's stage-wise layout allows.
-    With ``params.compile`` the QP-data function is compiled to C
-    (:mod:`atlas_mpc.codegen`, cached).
+    and the last full step is the result. With ``params.compile`` the back-end's
+    QP-data function is compiled to C (:mod:`atlas_mpc.codegen`, cached). A QP that
+    fails is kept by the back-end (``solver.backend.failed``) to be saved and solved
+    again offline.
     """
 
     def __init__(self, problem: MpcProblem, params: SolverParams) -> None:
+        from atlas_mpc.qp import make_backend
+
         self.problem = problem
         self.params = params
-        w, p, r, g = problem.w, problem.p, problem.residual, problem.g
-        Jr = ca.jacobian(r, w)
-        Ag = ca.jacobian(g, w)
-        self.dense = params.qp_solver == "daqp"
-        if self.dense:
-            # the condensed QP is built from the nonzeros of J_r and A (atlas_mpc.condensing)
-            from atlas_mpc.condensing import CondensedQp
-
-            qp_data = ca.Function(
-                "atlas_mpc_qp_nz",
-                [w, p],
-                [Jr.nz[:], r, Ag.nz[:], g, ca.sumsqr(r)],
-                ["w", "p"],
-                ["Jr", "r", "A", "g", "f"],
-            )
-            self._condensed = CondensedQp(
-                problem, Jr.sparsity(), Ag.sparsity(), params.regularisation, params.qp_max_iter
-            )
-        else:
-            H = 2 * ca.mtimes(Jr.T, Jr) + params.regularisation * ca.SX.eye(w.numel())
-            qp_data = ca.Function(
-                "atlas_mpc_qp_data",
-                [w, p],
-                [H, 2 * ca.mtimes(Jr.T, r), Ag, g, ca.sumsqr(r)],
-                ["w", "p"],
-                ["H", "q", "A", "g", "f"],
-            )
-        self._qp_data = compiled(qp_data) if params.compile else qp_data
-        self.compiled = self._qp_data is not qp_data
-        if self.dense:
-            # evaluated into preallocated arrays: no DM conversions per step
-            self._qp_data_buffered = BufferedFunction(self._qp_data)
+        self.backend = make_backend(problem, params)
+        self.compiled = self.backend.compiled
         #: Per-call profile (appended by :meth:`solve`): QP-data evaluation, condensing
         #: (daqp only) and QP solve wall times [s] and QP iterations, summed over the
-        #: call's SQP steps.
+        #: call's SQP steps; daqp also the rows in the last dense QP and the dense QPs
+        #: solved (screening).
         self.profile: dict[str, list[float]] = {
-            "qp_data_s": [],
-            "condense_s": [],
-            "qp_s": [],
-            "qp_iterations": [],
-            # daqp only: rows in the last dense QP and dense QPs solved (screening)
-            "qp_rows": [],
-            "qp_rounds": [],
-        }
-        if self.dense:
-            return
-        N = problem.horizon_steps
-        opts = {
-            "N": N,
-            "nx": [problem.layouts.nx] * (N + 1),
-            "nu": [problem.layouts.nu] * N + [0],
-            "ng": list(problem.path_constraints_per_stage),
-            "error_on_fail": False,
-            # absolute tolerances: the relative ones are never met on this scaling
-            "hpipm": {
-                "mode": "speed_abs",
-                "iter_max": params.qp_max_iter,
-                "warm_start": 1,
-                **{f"res_{r}_max": params.qp_tol for r in "gbdm"},  # see SolverParams
-            },
-        }
-        sp = {"h": qp_data.sparsity_out("H"), "a": qp_data.sparsity_out("A")}
-        self._qp = ca.conic("atlas_mpc_qp", "hpipm", sp, opts)
-        cold = {**opts, "hpipm": {**opts["hpipm"], "iter_max": COLD_QP_ITERATIONS, "warm_start": 0}}
-        self._qp_cold = ca.conic("atlas_mpc_qp_cold", "hpipm", sp, cold)
+            k: [] for k in ("qp_data_s", "condense_s", "qp_s", "qp_iterations", "qp_rows",
+                            "qp_rounds")
+        }  # fmt: skip
+
+    @property
+    def dense(self) -> bool:
+        """The condensed (DAQP) back-end."""
+        return self.backend.name == "daqp"
 
     def solve(
         self,
@@ -282,28 +228,23 @@ class RtiSolver:
         iterations = self.params.sqp_iterations
         if cold:
             iterations = max(COLD_SQP_ITERATIONS, iterations)
-            if self.dense:
-                self._condensed.reset()
+            self.backend.reset()
         t0 = time.perf_counter()
         budget = self.params.time_budget_ms / 1e3
         w = np.asarray(w0, float).copy()
         lam_g = np.zeros(pr.g.numel()) if lam_g0 is None else lam_g0
         lam_w = np.zeros(w.size) if lam_w0 is None else lam_w0
         status, done, cost = "not started", 0, float("nan")
-        t_data = t_cond = t_qp = 0.0
-        qp_iters = qp_rows = qp_rounds = 0
-        qp_step = self._daqp_step if self.dense else self._hpipm_step
+        steps = []
         try:
             for _ in range(iterations):
-                left = budget - (time.perf_counter() - t0)
-                step = qp_step(w, p, lam_g, lam_w, cold, left)
-                t_data += step.data_s
-                t_cond += step.condense_s
-                t_qp += step.qp_s
-                qp_iters += step.iterations
-                qp_rows, qp_rounds = step.rows, qp_rounds + step.rounds
+                step = self.backend.step(
+                    w, p, lam_g, lam_w, cold, budget - (time.perf_counter() - t0)
+                )
+                steps.append(step)
                 status = step.status
                 if step.dw is None:
+                    status += "; the last full SQP step is the result"
                     break
                 w = w + step.dw
                 lam_g, lam_w = step.lam_g, step.lam_w
@@ -315,16 +256,10 @@ class RtiSolver:
                     status += " (stopped: another iteration would exceed the time budget)"
                     break
             if done and self.params.report_cost:
-                cost = self._cost(w, p)
+                cost = self.backend.cost(w, p)
         except RuntimeError as exc:
             status = f"exception: {exc}"
-        self.profile["qp_data_s"].append(t_data)
-        self.profile["condense_s"].append(t_cond)
-        self.profile["qp_s"].append(t_qp)
-        self.profile["qp_iterations"].append(qp_iters)
-        if self.dense:
-            self.profile["qp_rows"].append(qp_rows)
-            self.profile["qp_rounds"].append(qp_rounds)
+        self._record(steps)
         return SolveResult(
             w=w,
             lam_g=lam_g,
@@ -336,114 +271,16 @@ class RtiSolver:
             solve_time_s=time.perf_counter() - t0,
         )
 
-    def _hpipm_step(
-        self,
-        w: np.ndarray,
-        p: np.ndarray,
-        lam_g: np.ndarray,
-        lam_w: np.ndarray,
-        cold: bool,
-        budget_left_s: float,
-    ) -> _QpStep:
-        """One sparse QP at ``w``, solved by hpipm with the OCP structure."""
-        pr = self.problem
-        qp = self._qp_cold if cold else self._qp
-        ta = time.perf_counter()
-        H, q, A, g, _f = self._qp_data(w, p)
-        g = np.asarray(g).ravel()
-        tb = time.perf_counter()
-        sol = qp(
-            h=H,
-            g=q,
-            a=A,
-            lba=pr.lbg - g,
-            uba=pr.ubg - g,
-            lbx=pr.lbw - w,
-            ubx=pr.ubw - w,
-            x0=np.zeros(w.size),
-            lam_a0=lam_g,
-            lam_x0=lam_w,
-        )
-        times = {"data_s": tb - ta, "qp_s": time.perf_counter() - tb}
-        stats = qp.stats()
-        iters = int(stats.get("iter_count", 0) or 0)
-        status = f"hpipm status {stats.get('return_status', 'unknown')}"
-        dw = np.asarray(sol["x"]).ravel()
-        if not np.all(np.isfinite(dw)):
-            return _QpStep(None, lam_g, lam_w, "non-finite QP step", iters, **times)
-        if not stats.get("success", False):
-            # hpipm's iteration limit: its iterate is used if it satisfies the
-            # linearised constraints (the best available iterate)
-            Adw = A.sparse() @ dw
-            viol = max(
-                float(np.max(np.maximum(pr.lbw - w - dw, dw - pr.ubw + w))),
-                float(np.max(np.maximum(pr.lbg - g - Adw, Adw - pr.ubg + g))),
-            )
-            if viol > QP_FEASIBILITY_TOL:
-                status += " (QP failed; the last full SQP step is the result)"
-                return _QpStep(None, lam_g, lam_w, status, iters, **times)
-            status += f" (iteration limit, QP-feasible to {viol:.1e})"
-        lam_g = np.asarray(sol["lam_a"]).ravel()
-        lam_w = np.asarray(sol["lam_x"]).ravel()
-        return _QpStep(dw, lam_g, lam_w, status, iters, **times)
-
-    def _daqp_step(
-        self,
-        w: np.ndarray,
-        p: np.ndarray,
-        lam_g: np.ndarray,
-        lam_w: np.ndarray,
-        cold: bool,
-        budget_left_s: float,
-    ) -> _QpStep:
-        """One condensed QP at ``w``, solved by DAQP (:mod:`atlas_mpc.condensing`).
-        DAQP keeps its own multipliers as its warm start; the NLP-sized ones pass
-        through unchanged."""
-        ta = time.perf_counter()
-        jr_nz, r, a_nz, g, _f = self._qp_data_buffered(w, p)
-        data_s = time.perf_counter() - ta
-        finite_budget = math.isfinite(budget_left_s) and budget_left_s > 0
-        limit = budget_left_s if (not cold and finite_budget) else 0.0
-        res = self._condensed.solve(jr_nz, r, a_nz, g, w, time_limit_s=limit)
-        status = res.status
-        if not res.success:
-            self._condensed.reset()
-            status += " (QP failed; the last full SQP step is the result)"
-        return _QpStep(
-            res.dw if res.success else None,
-            lam_g,
-            lam_w,
-            status,
-            res.iterations,
-            data_s=data_s,
-            condense_s=res.condense_s,
-            qp_s=res.solve_s,
-            rows=res.rows,
-            rounds=res.rounds,
-        )
-
-    def _cost(self, w: np.ndarray, p: np.ndarray) -> float:
-        """The NLP cost ``‖r‖²`` at ``w``."""
+    def _record(self, steps) -> None:
+        """Append one call's QP times and counts to :attr:`profile`."""
+        prof = self.profile
+        prof["qp_data_s"].append(sum(s.data_s for s in steps))
+        prof["condense_s"].append(sum(s.condense_s for s in steps))
+        prof["qp_s"].append(sum(s.qp_s for s in steps))
+        prof["qp_iterations"].append(sum(s.iterations for s in steps))
         if self.dense:
-            return float(self._qp_data_buffered(w, p)[4][0])
-        return float(self._qp_data(w, p)[4])
-
-
-@dataclass(frozen=True)
-class _QpStep:
-    """One SQP iteration's QP: the step (None: no usable step), multipliers, status,
-    QP iterations and wall times [s]."""
-
-    dw: np.ndarray | None
-    lam_g: np.ndarray
-    lam_w: np.ndarray
-    status: str
-    iterations: int
-    data_s: float
-    qp_s: float
-    condense_s: float = 0.0
-    rows: int = 0  # rows of the last dense QP (daqp)
-    rounds: int = 0  # dense QPs solved (daqp)
+            prof["qp_rows"].append(steps[-1].rows if steps else 0)
+            prof["qp_rounds"].append(sum(s.rounds for s in steps))
 
 
 def make_solver(problem: MpcProblem, params: SolverParams) -> NlpSolver | RtiSolver:

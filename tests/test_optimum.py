@@ -115,5 +115,5 @@ def test_a_grid_off_the_control_period_is_refused_before_any_work(tmp_path, caps
 
 
 def test_cue_refuses_an_unknown_controller_by_name():
-    with pytest.raises(Exception, match="available: .*optimum"):
+    with pytest.raises(Exception, match=r"available: .*optimum"):
         cue(roll_step_profile(1.0), config=fast_config(4), controller="optimal")

@@ -124,7 +124,7 @@ def test_condensed_qp_step_equals_the_sparse_one_with_active_limits():
     tight = dict(compile=False, qp_max_iter=1000)
     sparse = RtiSolver(pr, SolverParams(qp_solver="hpipm", **tight))
     dense = RtiSolver(pr, SolverParams(qp_solver="daqp", **tight))
-    H, q, A, g, _ = sparse._qp_data(w, p)
+    H, q, A, g, _ = sparse.backend.qp_data(w, p)
     g = np.asarray(g).ravel()
     qpoases = ca.conic(
         "qpoases_ref",
@@ -135,9 +135,9 @@ def test_condensed_qp_step_equals_the_sparse_one_with_active_limits():
     ref = qpoases(h=H, g=q, a=A, lba=pr.lbg - g, uba=pr.ubg - g, lbx=pr.lbw - w, ubx=pr.ubw - w)
     assert qpoases.stats()["success"]
     dw_ref = np.asarray(ref["x"]).ravel()
-    out = dense._qp_data(w, p)
+    out = dense.backend.qp_data(w, p)
     jr, r, a_nz, g2 = (np.asarray(out[i]).ravel() for i in range(4))
-    step = dense._condensed.solve(jr, r, a_nz, g2, w)
+    step = dense.backend.condensed.solve(jr, r, a_nz, g2, w)
     assert step.success
     Hs, As, qv = H.sparse(), A.sparse(), np.asarray(q).ravel()
 
@@ -148,7 +148,7 @@ def test_condensed_qp_step_equals_the_sparse_one_with_active_limits():
     np.testing.assert_allclose(step.dw, dw_ref, atol=QP_CROSS_TOL)
     # the row screening left most rows out and changed nothing: every row in DAQP's
     # problem gives the same step
-    every_row = RtiSolver(pr, SolverParams(qp_solver="daqp", **tight))._condensed
+    every_row = RtiSolver(pr, SolverParams(qp_solver="daqp", **tight)).backend.condensed
     every_row._watch[:] = True
     step_all = every_row.solve(jr, r, a_nz, g2, w)
     assert step_all.rows == every_row.n_rows and step.rows < every_row.n_rows / 2

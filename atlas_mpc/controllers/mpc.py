@@ -254,6 +254,11 @@ class MpcController:
             "n_constraints": int(self.problem.g.numel()),
         }
 
+    def failed_qps(self) -> list:
+        """The last QPs that failed (:class:`atlas_mpc.qp.SavedQp`; ``rti`` only)."""
+        backend = getattr(self.solver, "backend", None)
+        return list(backend.failed) if backend is not None else []
+
     def state_vector(self, state: PlatformState) -> np.ndarray:
         """The NLP's initial state from the measurement and the controller's memory."""
         stage = self.problem.stage
