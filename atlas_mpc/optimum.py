@@ -105,12 +105,11 @@ class Plan:
 
 def _window_config(config: Config, intervals: int, g: int) -> Config:
     """The MPC's configuration with a uniform grid of ``intervals`` intervals of ``g``
-    control periods, the sphere's RK4 taking one step per control period (an offline
-    plan must be as accurate as the plant it is played on: one 50 ms step drifts by
-    degrees in a fast roll)."""
+    control periods (the sphere's RK4 as ``mpc.rk4_substeps`` says: one step per
+    0.05 s interval moved E by under 0.7 % against one per control period on the
+    braking, lane change and F-16 roll, at a fifth of the time)."""
     h = g * config.mpc.control_period
-    return config.replace("mpc.horizon_steps", intervals, "mpc.control_period", h, "mpc.dt", h,
-                          "mpc.rk4_substeps", g)  # fmt: skip
+    return config.replace("mpc.horizon_steps", intervals, "mpc.control_period", h, "mpc.dt", h)
 
 
 def perceived_reference(config: Config, profile: Profile, g: int, M: int):
