@@ -32,6 +32,10 @@ from typing import Any
 import numpy as np
 
 from atlas_mpc.errors import ConfigError
+from atlas_mpc.params import param, validate
+
+POS = {"lo": 0, "lo_open": True}  # a positive real
+NONNEG = {"lo": 0}  # a non-negative real
 
 GRAVITY = 9.80665  # [m/s²] standard gravity; g_G = [0, 0, -GRAVITY]
 
@@ -122,51 +126,50 @@ class PlatformParams:
         r_h, occupant's head relative to the sphere centre, body frame B [m].
     """
 
-    sphere_radius: float = 1.45
-    wheel_radius: float = 0.15
-    alpha: float = math.radians(40.0)
-    beta: tuple[float, float, float] = (0.0, math.radians(120.0), math.radians(240.0))
-    mass: float = 600.0
-    inertia: tuple[tuple[float, ...], ...] = (
-        (520.0, 0.0, 0.0),
-        (0.0, 560.0, 0.0),
-        (0.0, 0.0, 500.0),
+    sphere_radius: float = param(1.45, "m", "sphere radius ‖R‖", lo=0, lo_open=True)
+    wheel_radius: float = param(0.15, "m", "omni-wheel radius r_z", lo=0, lo_open=True)
+    alpha: float = param(
+        math.radians(40.0),
+        "rad",
+        "drive-axis elevation above the horizontal",
+        lo=0,
+        hi=90,
+        lo_open=True,
+        hi_open=True,
+        degrees=True,
     )
-    friction_coefficient: float = 0.5
-    torque_max: float = 200.0
-    wheel_speed_max: float = 40.0
-    normal_force_min: float = 200.0
-    preload: float = 0.0
-    head_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    beta: tuple[float, float, float] = param(
+        (0.0, math.radians(120.0), math.radians(240.0)),
+        "rad",
+        "wheel azimuths β_k (wheel 1 on +X), distinct and well spread",
+        kind="custom",
+        degrees=True,
+    )
+    mass: float = param(600.0, "kg", "mass of shell, cockpit and occupant", lo=0, lo_open=True)
+    inertia: tuple[tuple[float, ...], ...] = param(
+        ((520.0, 0.0, 0.0), (0.0, 560.0, 0.0), (0.0, 0.0, 500.0)),
+        "kg·m²",
+        "body-frame inertia about the centre: 3 principal moments or a symmetric "
+        "positive-definite 3×3",
+        kind="custom",
+    )
+    friction_coefficient: float = param(
+        0.5, "-", "wheel–sphere friction coefficient μ", lo=0, lo_open=True
+    )
+    torque_max: float = param(200.0, "N·m", "motor torque limit |τ_k|", lo=0, lo_open=True)
+    wheel_speed_max: float = param(40.0, "rad/s", "wheel speed limit |ω_k|", lo=0, lo_open=True)
+    normal_force_min: float = param(200.0, "N", "smallest admissible contact normal force", lo=0)
+    preload: float = param(0.0, "N", "downward hold-down force on the sphere", lo=0)
+    head_offset: tuple[float, float, float] = param(
+        (0.0, 0.0, 0.0), "m", "occupant's head relative to the centre, in B", kind="vec3"
+    )
 
     def __post_init__(self) -> None:
         f = "platform."
         set_ = object.__setattr__
-        for name in (
-            "sphere_radius",
-            "wheel_radius",
-            "mass",
-            "friction_coefficient",
-            "torque_max",
-            "wheel_speed_max",
-        ):
-            set_(self, name, _finite_positive(f + name, getattr(self, name)))
-        for name in ("normal_force_min", "preload"):
-            set_(self, name, _finite_positive(f + name, getattr(self, name), allow_zero=True))
-        try:
-            alpha = float(self.alpha)
-        except (TypeError, ValueError):
-            raise ConfigError("must be a number", field=f + "alpha", value=self.alpha) from None
-        if not (0.0 < alpha < math.pi / 2):
-            raise ConfigError(
-                "drive-axis elevation must lie strictly between 0° and 90°",
-                field=f + "alpha_deg",
-                value=math.degrees(alpha),
-            )
-        set_(self, "alpha", alpha)
+        validate(self, "platform")
         set_(self, "beta", _vector3(f + "beta", self.beta))
         set_(self, "inertia", _inertia(f + "inertia", self.inertia))
-        set_(self, "head_offset", _vector3(f + "head_offset", self.head_offset))
         if self.wheel_radius >= self.sphere_radius:
             raise ConfigError(
                 "wheel radius must be smaller than the sphere radius",
@@ -293,36 +296,46 @@ class GantryParams:
     the sphere-only (3-DOF) platform.
     """
 
-    enabled: bool = True
-    stroke: tuple[float, float, float] = (1.0, 1.0, 0.5)
-    velocity_max: tuple[float, float, float] = (1.5, 1.5, 1.0)
-    acceleration_max: tuple[float, float, float] = (5.0, 5.0, 4.0)
-    lag_time_constant: float = 0.02
-    braking_fraction: float = 0.8
+    enabled: bool = param(
+        True, "", "the gantry is there (false: the sphere alone, 3-DOF)", kind="bool"
+    )
+    stroke: tuple[float, float, float] = param(
+        (1.0, 1.0, 0.5),
+        "m",
+        "travel of the centre from the workspace centre, per axis of G",
+        kind="vec3",
+        lo=0,
+        lo_open=True,
+    )
+    velocity_max: tuple[float, float, float] = param(
+        (1.5, 1.5, 1.0), "m/s", "speed limit per axis", kind="vec3", lo=0, lo_open=True
+    )
+    acceleration_max: tuple[float, float, float] = param(
+        (5.0, 5.0, 4.0),
+        "m/s²",
+        "acceleration limit per axis (z below 1 g)",
+        kind="vec3",
+        lo=0,
+        lo_open=True,
+    )
+    lag_time_constant: float = param(0.02, "s", "the servo's first-order lag", lo=0, hi=1)
+    braking_fraction: float = param(
+        0.8,
+        "-",
+        "recoverability brakes at this share of acceleration_max",
+        lo=0,
+        hi=1,
+        lo_open=True,
+    )
 
     def __post_init__(self) -> None:
-        f = "gantry."
-        if not isinstance(self.enabled, bool):
-            raise ConfigError("must be true or false", field=f + "enabled", value=self.enabled)
-        for name in ("stroke", "velocity_max", "acceleration_max"):
-            v = _vector3(f + name, getattr(self, name))
-            if min(v) <= 0:
-                raise ConfigError("must be three positive numbers", field=f + name, value=v)
-            object.__setattr__(self, name, v)
+        validate(self, "gantry")
         if self.acceleration_max[2] >= GRAVITY:
             raise ConfigError(
                 "a downward acceleration of 1 g or more would unload every wheel",
-                field=f + "acceleration_max",
+                field="gantry.acceleration_max",
                 value=self.acceleration_max,
             )
-        lag = _finite_positive(f + "lag_time_constant", self.lag_time_constant, allow_zero=True)
-        if lag > 1.0:
-            raise ConfigError("must be at most 1 s", field=f + "lag_time_constant", value=lag)
-        object.__setattr__(self, "lag_time_constant", lag)
-        b = _finite_positive(f + "braking_fraction", self.braking_fraction)
-        if b > 1.0:
-            raise ConfigError("must lie in (0, 1]", field=f + "braking_fraction", value=b)
-        object.__setattr__(self, "braking_fraction", b)
 
     @property
     def stroke_G(self) -> np.ndarray:
@@ -357,22 +370,25 @@ class PerceptionParams:
     ``f̂/f = K_o (1 + τ_n s) / ((1 + τ_1 s)(1 + τ_2 s))``, per axis.
     """
 
-    canal_gain: float = 1.0  # K_c [-]
-    canal_tau_long: float = 5.73  # τ_l [s]
-    canal_tau_adapt: float = 80.0  # τ_a [s]
-    otolith_gain: float = 0.4  # K_o [-]
-    otolith_tau_lead: float = 10.0  # τ_n [s]
-    otolith_tau_1: float = 5.0  # [s]
-    otolith_tau_2: float = 0.016  # [s]
-    tilt_rate_threshold: float = math.radians(3.0)  # [rad/s]
-    score_specific_force: float = 0.17  # E normaliser [m/s²]
-    score_angular_velocity: float = 0.0524  # E normaliser [rad/s]
+    canal_gain: float = param(1.0, "-", "canal gain K_c", **POS)
+    canal_tau_long: float = param(5.73, "s", "canal long time constant τ_l", **POS)
+    canal_tau_adapt: float = param(80.0, "s", "canal adaptation time constant τ_a", **POS)
+    otolith_gain: float = param(0.4, "-", "otolith gain K_o", **POS)
+    otolith_tau_lead: float = param(10.0, "s", "otolith lead time constant τ_n", **POS)
+    otolith_tau_1: float = param(5.0, "s", "otolith lag τ_1", **POS)
+    otolith_tau_2: float = param(0.016, "s", "otolith lag τ_2", **POS)
+    tilt_rate_threshold: float = param(
+        math.radians(3.0),
+        "rad/s",
+        "perception threshold of roll and pitch rate",
+        degrees=True,
+        **POS,
+    )
+    score_specific_force: float = param(0.17, "m/s²", "E's specific-force normaliser", **POS)
+    score_angular_velocity: float = param(0.0524, "rad/s", "E's angular-velocity normaliser", **POS)
 
     def __post_init__(self) -> None:
-        for f in dataclasses.fields(self):
-            object.__setattr__(
-                self, f.name, _finite_positive(f"perception.{f.name}", getattr(self, f.name))
-            )
+        validate(self, "perception")
 
 
 @dataclass(frozen=True)
@@ -396,83 +412,101 @@ class MpcParams:
     # horizon (ocp.COST_INTERVAL), so they carry over to the graded grid.
     # the time grid (docs/design.md §10): the controller steps every control period; the
     # shooting intervals are 0.01, 0.02, 0.04, 0.08, 0.16 and then 0.2 s, 16 in all (2.51 s)
-    control_period: float = 0.01  # the controller's, the plant's and the command files' step [s]
-    dt: float = 0.2  # longest shooting interval [s], a multiple of the control period
-    grid_growth: float = 2.0  # each shooting interval is this times the one before, up to dt
-    horizon_steps: int = 16  # N, the number of shooting intervals
-    preview: Preview = Preview.ORACLE
-    preview_decay_time: float = 0.3  # [s] time constant of the ``decay`` preview
-    predict_window: float = 0.1  # [s] the ``predict`` preview's trend fit over the past
-    predict_time: float = 0.3  # [s] … and how long the trend goes on (its damping)
-    # [s] with a predicted window (hold, decay) the tracking weights fade as exp(−t/τ) over
-    # the horizon, τ = this + the time the reference has been steady (controllers.mpc);
-    # inf: the prediction is trusted as the future itself
-    preview_confidence_time: float = 0.5
-    kinematics: str = "exact"
-    weight_specific_force: float = 55.08
-    weight_angular_velocity: float = 1999.0
-    weight_torque: float = 3.571e-8
-    weight_torque_rate: float = 5.405e-8
-    weight_tilt_rate: float = 342.8
-    weight_rate_tracking: float = 20.99
-    # gantry (ignored when gantry.enabled is false): washout of position and velocity
-    # toward the centre, acceleration and its rate (jerk)
-    weight_gantry_position: float = 1.866  # [1/m²]
-    weight_gantry_velocity: float = 24.97  # [1/(m/s)²]
-    weight_gantry_acceleration: float = 4.049e-3  # [1/(m/s²)²]
-    weight_gantry_jerk: float = 3.279e-5  # [1/(m/s³)²]
-    rk4_substeps: int = 1
-    constraint_margin: float = 0.02  # fraction kept below the skid and torque limits [-]
+    control_period: float = param(
+        0.01,
+        "s",
+        "the controller's, the plant's and the command files' step (a divisor of dt)",
+        lo=MIN_DT,
+    )
+    dt: float = param(
+        0.2, "s", "longest shooting interval, a multiple of the control period", lo=MIN_DT, hi=0.5
+    )
+    grid_growth: float = param(
+        2.0, "-", "each shooting interval is this times the one before, up to dt", lo=1, hi=10
+    )
+    horizon_steps: int = param(
+        16, "", "N, the number of shooting intervals", kind="int", lo=1, hi=MAX_HORIZON_STEPS
+    )
+    preview: Preview = param(Preview.ORACLE, "", "the reference over the horizon", kind="custom")
+    preview_decay_time: float = param(0.3, "s", "time constant of the decay preview", **POS)
+    predict_window: float = param(0.1, "s", "the predict preview's trend fit over the past", **POS)
+    predict_time: float = param(
+        0.3, "s", "how long the predicted trend goes on (its damping)", **POS
+    )
+    # with a predicted window (hold, decay) the tracking weights fade as exp(−t/τ) over the
+    # horizon, τ = this + the time the reference has been steady (controllers.mpc)
+    preview_confidence_time: float = param(
+        0.5,
+        "s",
+        "a predicted window's trust fades over this (inf: trusted as the future)",
+        inf=True,
+        **POS,
+    )
+    kinematics: str = param(
+        "exact",
+        "",
+        "the model's wheel kinematics",
+        kind="choice",
+        choices=("exact", "superposition"),
+    )
+    weight_specific_force: float = param(
+        55.08, "1/(m/s²)²", "perceived specific-force error", **NONNEG
+    )
+    weight_angular_velocity: float = param(
+        1999.0, "1/(rad/s)²", "perceived angular-velocity error", **NONNEG
+    )
+    weight_torque: float = param(3.571e-8, "1/(N·m)²", "wheel torque", **NONNEG)
+    weight_torque_rate: float = param(5.405e-8, "1/(N·m/s)²", "wheel torque rate", **NONNEG)
+    weight_tilt_rate: float = param(
+        342.8, "1/(rad/s)²", "false roll/pitch rate beyond the threshold", **NONNEG
+    )
+    weight_rate_tracking: float = param(
+        20.99, "1/(rad/s)²", "raw body-rate error (washout)", **NONNEG
+    )
+    weight_gantry_position: float = param(1.866, "1/m²", "gantry washout of position", **NONNEG)
+    weight_gantry_velocity: float = param(24.97, "1/(m/s)²", "gantry washout of velocity", **NONNEG)
+    weight_gantry_acceleration: float = param(
+        4.049e-3, "1/(m/s²)²", "gantry acceleration", **NONNEG
+    )
+    weight_gantry_jerk: float = param(3.279e-5, "1/(m/s³)²", "gantry jerk", **NONNEG)
+    rk4_substeps: int = param(
+        1, "", "the sphere's RK4 steps per 0.1 s of a stage", kind="int", lo=1, hi=50
+    )
+    constraint_margin: float = param(
+        0.02, "-", "share kept below the skid and torque limits", lo=0, hi=0.5, hi_open=True
+    )
     # the contact is never known exactly: the skid and contact limits hold for every
     # friction coefficient in μ(1 ± friction_uncertainty) and every mass in
     # m(1 ± mass_uncertainty) (platform.contact.worst_case_params)
-    friction_uncertainty: float = 0.2  # [-]
-    mass_uncertainty: float = 0.2  # [-]
-    # fallback (solver failed, late or non-finite): the last accepted plan is followed for
-    # at most this many control periods (0.5 s), then the sphere is braked to rest
-    fallback_plan_steps: int = 50
+    friction_uncertainty: float = param(
+        0.2, "-", "the limits hold for μ(1 ± this)", lo=0, hi=0.9, hi_open=True
+    )
+    mass_uncertainty: float = param(
+        0.2, "-", "… and for the mass times (1 ± this)", lo=0, hi=0.9, hi_open=True
+    )
+    fallback_plan_steps: int = param(
+        50,
+        "",
+        "control periods the last plan is followed after a failed solve, then the brake",
+        kind="int",
+        lo=0,
+    )
 
     def __post_init__(self) -> None:
         p = "mpc."
-        object.__setattr__(self, "dt", _finite_positive(p + "dt", self.dt))
-        cp = _finite_positive(p + "control_period", self.control_period)
-        object.__setattr__(self, "control_period", cp)
-        growth = _finite_positive(p + "grid_growth", self.grid_growth)
-        if not 1.0 <= growth <= 10.0:
-            raise ConfigError("must lie between 1 and 10", field=p + "grid_growth", value=growth)
-        object.__setattr__(self, "grid_growth", growth)
-        for name in ("horizon_steps", "rk4_substeps"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise ConfigError("must be a positive integer", field=p + name, value=v)
-        if not MIN_DT <= self.dt <= 0.5:
-            raise ConfigError(
-                f"shooting interval must lie between {MIN_DT:g} s and 0.5 s",
-                field=p + "dt",
-                value=self.dt,
-            )
-        if not MIN_DT <= cp <= self.dt:
+        validate(self, "mpc")
+        if self.control_period > self.dt:
             raise ConfigError(
                 f"control period must lie between {MIN_DT:g} s and mpc.dt ({self.dt:g} s)",
                 field=p + "control_period",
-                value=cp,
+                value=self.control_period,
             )
-        ratio = self.dt / cp
+        ratio = self.dt / self.control_period
         if abs(ratio - round(ratio)) > 1e-6 * ratio:
             raise ConfigError(
                 f"mpc.dt ({self.dt:g} s) must be a whole multiple of the control period",
                 field=p + "control_period",
-                value=cp,
-            )
-        if self.horizon_steps > MAX_HORIZON_STEPS:
-            raise ConfigError(
-                f"must be at most {MAX_HORIZON_STEPS}",
-                field=p + "horizon_steps",
-                value=self.horizon_steps,
-            )
-        if self.rk4_substeps > 50:
-            raise ConfigError(
-                "must be at most 50", field=p + "rk4_substeps", value=self.rk4_substeps
+                value=self.control_period,
             )
         try:
             object.__setattr__(self, "preview", Preview(self.preview))
@@ -482,54 +516,6 @@ class MpcParams:
                 field=p + "preview",
                 value=self.preview,
             ) from None
-        object.__setattr__(
-            self,
-            "preview_decay_time",
-            _finite_positive(p + "preview_decay_time", self.preview_decay_time),
-        )
-        for name in ("predict_window", "predict_time"):
-            object.__setattr__(self, name, _finite_positive(p + name, getattr(self, name)))
-        tc = self.preview_confidence_time
-        if isinstance(tc, bool) or not isinstance(tc, int | float) or not tc > 0:
-            raise ConfigError(
-                "must be a positive number [s] or inf",
-                field=p + "preview_confidence_time",
-                value=tc,
-            )
-        object.__setattr__(self, "preview_confidence_time", float(tc))
-        if self.kinematics not in ("exact", "superposition"):
-            raise ConfigError(
-                "must be 'exact' or 'superposition'", field=p + "kinematics", value=self.kinematics
-            )
-        for name in (
-            "weight_specific_force",
-            "weight_angular_velocity",
-            "weight_torque",
-            "weight_torque_rate",
-            "weight_tilt_rate",
-            "weight_rate_tracking",
-            "weight_gantry_position",
-            "weight_gantry_velocity",
-            "weight_gantry_acceleration",
-            "weight_gantry_jerk",
-        ):
-            object.__setattr__(
-                self, name, _finite_positive(p + name, getattr(self, name), allow_zero=True)
-            )
-        m = _finite_positive(p + "constraint_margin", self.constraint_margin, allow_zero=True)
-        if m >= 0.5:
-            raise ConfigError("must be below 0.5", field=p + "constraint_margin", value=m)
-        object.__setattr__(self, "constraint_margin", m)
-        for name in ("friction_uncertainty", "mass_uncertainty"):
-            u = _finite_positive(p + name, getattr(self, name), allow_zero=True)
-            if u >= 0.9:
-                raise ConfigError("must be below 0.9", field=p + name, value=u)
-            object.__setattr__(self, name, u)
-        v = self.fallback_plan_steps
-        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-            raise ConfigError(
-                "must be a non-negative integer", field=p + "fallback_plan_steps", value=v
-            )
 
     @property
     def interval_periods(self) -> tuple[int, ...]:
@@ -605,84 +591,30 @@ class SolverParams:
         its OCP structure (interior point). ``max_iter`` bounds either.
     """
 
-    name: str = "rti"
-    max_iter: int = 100
-    tol: float = 1e-6
-    print_level: int = 0
-    linear_solver: str = "mumps"
-    sqp_iterations: int = 1
-    time_budget_ms: float = math.inf
-    compile: bool = True
-    regularisation: float = 1e-8
-    report_cost: bool = False
-    qp_tol: float = 1e-4
-    qp_solver: str = "daqp"
-    qp_max_iter: int = 1000
+    name: str = param("rti", "", "preset", kind="choice", choices=SOLVERS)
+    max_iter: int = param(100, "", "IPOPT iterations", kind="int", lo=1, hi=100_000)
+    tol: float = param(1e-6, "", "IPOPT tolerance", **POS)
+    print_level: int = param(0, "", "IPOPT's print level", kind="int", lo=0, hi=12)
+    linear_solver: str = param(
+        "mumps", "", "IPOPT's linear solver", kind="choice", choices=IPOPT_LINEAR_SOLVERS
+    )
+    sqp_iterations: int = param(
+        1, "", "QPs per step (rti; 1 is the real-time iteration)", kind="int", lo=1, hi=1000
+    )
+    time_budget_ms: float = param(
+        math.inf, "ms", "hard per-step solver budget (inf: none)", inf=True, **POS
+    )
+    compile: bool = param(True, "", "compile the solver's functions to C (cached)", kind="bool")
+    regularisation: float = param(
+        1e-8, "", "added to the Gauss–Newton Hessian's diagonal", **NONNEG
+    )
+    report_cost: bool = param(False, "", "evaluate the cost after each rti solve", kind="bool")
+    qp_tol: float = param(1e-4, "", "hpipm's residual tolerances", **POS)
+    qp_solver: str = param("daqp", "", "the rti QP back-end", kind="choice", choices=QP_SOLVERS)
+    qp_max_iter: int = param(1000, "", "iterations per QP of rti", kind="int", lo=1, hi=100_000)
 
     def __post_init__(self) -> None:
-        if self.name not in SOLVERS:
-            raise ConfigError(
-                f"unknown solver; available: {', '.join(SOLVERS)}",
-                field="solver.name",
-                value=self.name,
-            )
-        for key in ("max_iter", "sqp_iterations", "qp_max_iter"):
-            v = getattr(self, key)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise ConfigError("must be a positive integer", field=f"solver.{key}", value=v)
-        object.__setattr__(self, "tol", _finite_positive("solver.tol", self.tol))
-        object.__setattr__(self, "qp_tol", _finite_positive("solver.qp_tol", self.qp_tol))
-        pl = self.print_level
-        if isinstance(pl, bool) or not isinstance(pl, int) or not 0 <= pl <= 12:
-            raise ConfigError(
-                "must be an integer from 0 to 12 (IPOPT's print levels)",
-                field="solver.print_level",
-                value=pl,
-            )
-        if self.linear_solver not in IPOPT_LINEAR_SOLVERS:
-            raise ConfigError(
-                f"unknown IPOPT linear solver; one of {', '.join(IPOPT_LINEAR_SOLVERS)}",
-                field="solver.linear_solver",
-                value=self.linear_solver,
-            )
-        for key in ("max_iter", "qp_max_iter"):
-            if getattr(self, key) > 100_000:
-                raise ConfigError(
-                    "must be at most 100000", field=f"solver.{key}", value=getattr(self, key)
-                )
-        if self.sqp_iterations > 1000:
-            raise ConfigError(
-                "must be at most 1000", field="solver.sqp_iterations", value=self.sqp_iterations
-            )
-        tb = self.time_budget_ms
-        if isinstance(tb, bool) or not isinstance(tb, int | float) or not tb > 0:
-            raise ConfigError(
-                "must be a positive number [ms] or inf", field="solver.time_budget_ms", value=tb
-            )
-        object.__setattr__(self, "time_budget_ms", float(tb))
-        if not isinstance(self.compile, bool):
-            raise ConfigError("must be true or false", field="solver.compile", value=self.compile)
-        reg = self.regularisation
-        if (
-            isinstance(reg, bool)
-            or not isinstance(reg, int | float)
-            or not math.isfinite(reg)
-            or reg < 0
-        ):
-            raise ConfigError(
-                "must be a finite number >= 0", field="solver.regularisation", value=reg
-            )
-        object.__setattr__(self, "regularisation", float(reg))
-        if self.qp_solver not in QP_SOLVERS:
-            raise ConfigError(
-                f"unknown QP solver; one of {', '.join(QP_SOLVERS)}",
-                field="solver.qp_solver",
-                value=self.qp_solver,
-            )
-        if not isinstance(self.report_cost, bool):
-            raise ConfigError(
-                "must be true or false", field="solver.report_cost", value=self.report_cost
-            )
+        validate(self, "solver")
 
 
 @dataclass(frozen=True)
@@ -696,30 +628,18 @@ class SimulationParams:
     two agree to 2e-13 in the state over 1 s).
     """
 
-    mass_scale: float = 1.0
-    inertia_scale: float = 1.0
-    friction_scale: float = 1.0
-    rtol: float = 1e-8
-    atol: float = 1e-10
-    integrator: str = "rk4"
-    rk4_step: float = 0.001  # [s]
+    mass_scale: float = param(1.0, "-", "the plant's mass over the nominal", lo=0.1, hi=10)
+    inertia_scale: float = param(1.0, "-", "the plant's inertia over the nominal", lo=0.1, hi=10)
+    friction_scale: float = param(1.0, "-", "the plant's friction over the nominal", lo=0.1, hi=10)
+    rtol: float = param(1e-8, "", "rk45's relative tolerance", lo=1e-13, hi=1e-2)
+    atol: float = param(1e-10, "", "rk45's absolute tolerance", lo=1e-15, hi=1e-2)
+    integrator: str = param(
+        "rk4", "", "the plant's integrator", kind="choice", choices=("rk4", "rk45")
+    )
+    rk4_step: float = param(0.001, "s", "rk4's longest step", lo=1e-5, hi=0.1)
 
     def __post_init__(self) -> None:
-        if self.integrator not in ("rk45", "rk4"):
-            raise ConfigError(
-                "must be 'rk45' or 'rk4'", field="simulation.integrator", value=self.integrator
-            )
-        bounds = {"rtol": (1e-13, 1e-2), "atol": (1e-15, 1e-2), "rk4_step": (1e-5, 0.1)}
-        for f in dataclasses.fields(self):
-            if f.name == "integrator":
-                continue
-            v = _finite_positive(f"simulation.{f.name}", getattr(self, f.name))
-            lo, hi = bounds.get(f.name, (0.1, 10.0))  # scales: a tenth to ten times nominal
-            if not lo <= v <= hi:
-                raise ConfigError(
-                    f"must lie between {lo:g} and {hi:g}", field=f"simulation.{f.name}", value=v
-                )
-            object.__setattr__(self, f.name, v)
+        validate(self, "simulation")
 
 
 @dataclass(frozen=True)
@@ -735,35 +655,37 @@ class WashoutParams:
     (1985), the translational ones chosen for the default stroke.
     """
 
-    rotational_break_frequency: float = 0.5  # ω_r [rad/s]
-    tilt_frequency: float = 5.0  # ω_t [rad/s]
-    tilt_damping: float = 1.0  # ζ_t [-]
-    tilt_max: float = math.radians(60.0)  # [rad]
+    rotational_break_frequency: float = param(
+        0.5, "rad/s", "ω_r of the rotational high-pass", **POS
+    )
+    tilt_frequency: float = param(5.0, "rad/s", "ω_t of the tilt low-pass", **POS)
+    tilt_damping: float = param(1.0, "-", "ζ_t of the tilt low-pass", **POS)
+    tilt_max: float = param(
+        math.radians(60.0),
+        "rad",
+        "largest tilt",
+        lo=0,
+        hi=90,
+        lo_open=True,
+        hi_open=True,
+        degrees=True,
+    )
     # translational channel (gantry): a = k_t HP_t(f), HP_t(s) = s²/(s² + 2ζ_n ω_n s +
     # ω_n²) · s/(s + ω_b), per axis; chosen so that the bundled profiles stay inside the
     # default stroke (README, "Baselines")
-    translational_gain: tuple[float, float, float] = (0.4, 0.4, 0.1)  # k_t per axis of G
-    translational_frequency: float = 2.5  # ω_n [rad/s]
-    translational_damping: float = 1.0  # ζ_n [-]
-    translational_break_frequency: float = 0.5  # ω_b [rad/s]
+    translational_gain: tuple[float, float, float] = param(
+        (0.4, 0.4, 0.1), "-", "k_t per axis of G", kind="vec3", lo=0
+    )
+    translational_frequency: float = param(
+        2.5, "rad/s", "ω_n of the translational high-pass", **POS
+    )
+    translational_damping: float = param(1.0, "-", "ζ_n of the translational high-pass", **POS)
+    translational_break_frequency: float = param(
+        0.5, "rad/s", "ω_b of the translational high-pass", **POS
+    )
 
     def __post_init__(self) -> None:
-        for f in dataclasses.fields(self):
-            if f.name == "translational_gain":
-                g = _vector3("washout.translational_gain", self.translational_gain)
-                if min(g) < 0:
-                    raise ConfigError(
-                        "must be non-negative", field="washout.translational_gain", value=g
-                    )
-                object.__setattr__(self, f.name, g)
-                continue
-            object.__setattr__(
-                self, f.name, _finite_positive(f"washout.{f.name}", getattr(self, f.name))
-            )
-        if self.tilt_max >= math.pi / 2:
-            raise ConfigError(
-                "must be below 90°", field="washout.tilt_max_deg", value=math.degrees(self.tilt_max)
-            )
+        validate(self, "washout")
 
 
 @dataclass(frozen=True)
@@ -772,29 +694,19 @@ class LqrParams:
     (Bryson's rule with the acceptable attitude, rate and torque sizes); per gantry
     axis ``Q = diag(1/p², 1/v²)``, ``R = 1/a²``."""
 
-    attitude_error: float = 0.05  # [rad]
-    rate_error: float = 0.2  # [rad/s]
-    torque: float = 200.0  # [N·m]
-    feedforward: bool = True  # inverse-dynamics feed-forward of the reference
+    attitude_error: float = param(0.05, "rad", "acceptable attitude error", **POS)
+    rate_error: float = param(0.2, "rad/s", "acceptable rate error", **POS)
+    torque: float = param(200.0, "N·m", "acceptable torque", **POS)
+    feedforward: bool = param(
+        True, "", "inverse-dynamics feed-forward of the reference", kind="bool"
+    )
     # gantry axes (double integrators tracking the washout's translational channel)
-    gantry_position_error: float = 0.02  # [m]
-    gantry_velocity_error: float = 0.1  # [m/s]
-    gantry_acceleration: float = 2.0  # [m/s²]
+    gantry_position_error: float = param(0.02, "m", "acceptable gantry position error", **POS)
+    gantry_velocity_error: float = param(0.1, "m/s", "acceptable gantry velocity error", **POS)
+    gantry_acceleration: float = param(2.0, "m/s²", "acceptable gantry acceleration", **POS)
 
     def __post_init__(self) -> None:
-        for name in (
-            "attitude_error",
-            "rate_error",
-            "torque",
-            "gantry_position_error",
-            "gantry_velocity_error",
-            "gantry_acceleration",
-        ):
-            object.__setattr__(self, name, _finite_positive(f"lqr.{name}", getattr(self, name)))
-        if not isinstance(self.feedforward, bool):
-            raise ConfigError(
-                "must be true or false", field="lqr.feedforward", value=self.feedforward
-            )
+        validate(self, "lqr")
 
 
 @dataclass(frozen=True)
@@ -802,28 +714,36 @@ class LiveParams:
     """Live mode (``atlas-mpc live``, docs/design.md §10): the watchdogs, the wash-out
     to neutral and the real-time budget. Times in seconds."""
 
-    stream_timeout: float = 0.25  # no vehicle sample this long: wash out to neutral
-    platform_timeout: float = 0.1  # no platform state this long: brake and stop
-    platform_wait: float = 0.004  # how long a period waits for the platform's answer
-    neutral_time_constant: float = 0.5  # the reference's decay toward neutral
-    resume_time: float = 1.0  # the blend from neutral back to the stream (and at start)
-    restart_after: float = 0.5  # time going backwards this long: the simulator restarted
-    shutdown_timeout: float = 60.0  # longest wash-out at the end, SIGINT or SIGTERM
-    brake_time: float = 1.0  # the brake commanded after the platform state is lost
-    time_budget_ms: float = 6.0  # the step's budget where solver.time_budget_ms is inf
-    neutral_tilt: float = 0.02  # [rad] neutral: roll and pitch within this,
-    neutral_rate: float = 0.01  # [rad/s] body rates within this,
-    neutral_position: float = 0.05  # [m] the gantry this close to its centre
-    neutral_speed: float = 0.02  # [m/s] and this slow
-    neutral_return_rate: float = 0.1  # [rad/s] the return to upright turns this fast at most
-    neutral_return_frequency: float = 1.0  # [rad/s] the gantry's path to its centre
-    neutral_return_speed: float = 0.4  # [m/s] … its speed
-    neutral_return_accel: float = 0.4  # [m/s²] … its acceleration
+    stream_timeout: float = param(
+        0.25, "s", "no vehicle sample this long: wash out to neutral", **POS
+    )
+    platform_timeout: float = param(0.1, "s", "no platform state this long: brake and stop", **POS)
+    platform_wait: float = param(
+        0.004, "s", "how long a period waits for the platform's answer", **POS
+    )
+    neutral_time_constant: float = param(0.5, "s", "the reference's decay toward neutral", **POS)
+    resume_time: float = param(1.0, "s", "the blend from neutral back to the stream", **POS)
+    restart_after: float = param(0.5, "s", "time going backwards this long: a restart", **POS)
+    shutdown_timeout: float = param(60.0, "s", "longest wash-out at the end", **POS)
+    brake_time: float = param(1.0, "s", "the brake after the platform state is lost", **POS)
+    time_budget_ms: float = param(
+        6.0, "ms", "the step's budget where solver.time_budget_ms is inf", **POS
+    )
+    neutral_tilt: float = param(0.02, "rad", "neutral: roll and pitch within this", **POS)
+    neutral_rate: float = param(0.01, "rad/s", "neutral: body rates within this", **POS)
+    neutral_position: float = param(
+        0.05, "m", "neutral: the gantry this close to its centre", **POS
+    )
+    neutral_speed: float = param(0.02, "m/s", "neutral: the gantry this slow", **POS)
+    neutral_return_rate: float = param(
+        0.1, "rad/s", "the return to upright turns this fast at most", **POS
+    )
+    neutral_return_frequency: float = param(1.0, "rad/s", "the gantry's path to its centre", **POS)
+    neutral_return_speed: float = param(0.4, "m/s", "… its speed", **POS)
+    neutral_return_accel: float = param(0.4, "m/s²", "… its acceleration", **POS)
 
     def __post_init__(self) -> None:
-        for f in dataclasses.fields(self):
-            v = _finite_positive(f"live.{f.name}", getattr(self, f.name))
-            object.__setattr__(self, f.name, v)
+        validate(self, "live")
         if self.platform_wait >= self.platform_timeout:
             raise ConfigError(
                 f"must be below live.platform_timeout = {self.platform_timeout:g} s",
@@ -837,37 +757,31 @@ class OptimumParams:
     """The whole-profile optimum (``atlas-mpc optimise``, :mod:`atlas_mpc.optimum`,
     docs/design.md §12). Times in seconds."""
 
-    grid_period: float = 0.05  # the grid's interval, a whole number of control periods
-    window: float = 8.0  # one IPOPT solve covers this much; a shorter profile is one solve
-    overlap: float = 3.0  # of each window, the last this much is solved again by the next
-    max_iter: int = 500  # IPOPT iterations per window
-    tol: float = 1e-6  # IPOPT tolerance
-    # the plan keeps this share of every limit (beyond mpc.constraint_margin) for the
-    # playback's correction: a plan riding the limits leaves the correction nothing
-    tracking_margin: float = 0.04
+    grid_period: float = param(
+        0.05, "s", "the grid's interval, a whole number of control periods", **POS
+    )
+    window: float = param(8.0, "s", "one IPOPT solve covers this much", **POS)
+    overlap: float = param(
+        3.0, "s", "of each window, the last this much is solved again by the next", **NONNEG
+    )
+    max_iter: int = param(500, "", "IPOPT iterations per window", kind="int", lo=1, hi=100_000)
+    tol: float = param(1e-6, "", "IPOPT tolerance", **POS)
+    tracking_margin: float = param(
+        0.04,
+        "-",
+        "share of every limit (beyond mpc.constraint_margin) left to the playback's correction",
+        lo=0,
+        hi=0.5,
+        hi_open=True,
+    )
 
     def __post_init__(self) -> None:
-        tm = _finite_positive("optimum.tracking_margin", self.tracking_margin, allow_zero=True)
-        if tm >= 0.5:
-            raise ConfigError("must be below 0.5", field="optimum.tracking_margin", value=tm)
-        object.__setattr__(self, "tracking_margin", tm)
-        for name in ("grid_period", "window", "tol"):
-            object.__setattr__(self, name, _finite_positive(f"optimum.{name}", getattr(self, name)))
-        ov = _finite_positive("optimum.overlap", self.overlap, allow_zero=True)
-        object.__setattr__(self, "overlap", ov)
-        if ov >= self.window:
+        validate(self, "optimum")
+        if self.overlap >= self.window:
             raise ConfigError(
                 f"must be shorter than optimum.window = {self.window:g} s",
                 field="optimum.overlap",
-                value=ov,
-            )
-        if (
-            isinstance(self.max_iter, bool)
-            or not isinstance(self.max_iter, int)
-            or not (1 <= self.max_iter <= 100_000)
-        ):
-            raise ConfigError(
-                "must be an integer from 1 to 100000", field="optimum.max_iter", value=self.max_iter
+                value=self.overlap,
             )
 
     def intervals_per_grid(self, control_period: float) -> int:
@@ -1057,8 +971,30 @@ def config_from_dict(data: Mapping[str, Any], *, file: str | None = None, base: 
         raise exc.with_file(file) if file else exc from None
 
 
-#: Every key at its default, shipped with the package (``atlas-mpc defaults`` prints it).
+#: Every key at its default, shipped with the package (``atlas-mpc defaults`` prints it);
+#: written from the declared fields by :func:`defaults_text`.
 DEFAULTS_TOML = Path(__file__).resolve().parent / "data" / "defaults.toml"
+
+_DEFAULTS_HEADER = """\
+# atlas_mpc default configuration: every key, at its default, with its unit and meaning
+# (docs/design.md §6, §8). Copy this file, keep the keys you change, and pass it with
+# --config FILE. Angles in degrees where the key ends in _deg; everything else SI.
+# Written from the declared fields of atlas_mpc/config.py (scripts/generate_config_docs.py).
+"""
+
+
+def defaults_text() -> str:
+    """``defaults.toml`` as the declared fields give it (:mod:`atlas_mpc.params`)."""
+    from atlas_mpc.params import defaults_toml
+
+    return defaults_toml({name: cls for name, (cls, _) in _SECTIONS.items()}, _DEFAULTS_HEADER)
+
+
+def configuration_table() -> str:
+    """The design document's configuration table, from the declared fields."""
+    from atlas_mpc.params import markdown_table
+
+    return markdown_table({name: cls for name, (cls, _) in _SECTIONS.items()})
 
 
 def load_config(path: str | Path | None, base: Any = None) -> Any:
@@ -1071,6 +1007,20 @@ def load_config(path: str | Path | None, base: Any = None) -> Any:
     """
     if path is None:
         return base if base is not None else Config()
+    data = read_toml(path)
+    return config_from_dict(data, file=str(path), base=base)
+
+
+def read_toml(path: str | Path) -> dict[str, Any]:
+    """The tables of a TOML file, read as every command reads one: UTF-8 with or without
+    a byte-order mark.
+
+    Raises
+    ------
+    ConfigError
+        The file cannot be read, is not UTF-8, or is not valid TOML (the file, and the
+        line where known, named).
+    """
     p = Path(path)
     try:
         raw = p.read_bytes()
@@ -1086,7 +1036,6 @@ def load_config(path: str | Path | None, base: Any = None) -> Any:
             file=str(p),
         ) from None
     try:
-        data = tomllib.loads(text)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"invalid TOML: {exc}", file=str(p)) from None
-    return config_from_dict(data, file=str(p), base=base)

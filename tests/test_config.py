@@ -99,3 +99,62 @@ def test_constructor_validates_too():
     """Direct construction is validated as well as TOML input."""
     with pytest.raises(ConfigError, match="wheel radius"):
         PlatformParams(wheel_radius=2.0)
+
+
+def test_shipped_defaults_and_design_table_are_generated_from_the_declarations():
+    """Claim (issue 19): defaults.toml and the design document's configuration table are
+    what the declared fields give (scripts/generate_config_docs.py writes both), and the
+    shipped defaults read back as the defaults."""
+    from pathlib import Path
+
+    from atlas_mpc.config import DEFAULTS_TOML, configuration_table, defaults_text
+
+    hint = "stale: run python scripts/generate_config_docs.py"
+    assert DEFAULTS_TOML.read_text(encoding="utf-8") == defaults_text(), hint
+    design = (Path(__file__).parents[1] / "docs" / "design.md").read_text(encoding="utf-8")
+    assert f"<!-- config-table -->\n{configuration_table()}\n<!-- /config-table -->" in design, hint
+    assert load_config(DEFAULTS_TOML) == Config()
+
+
+def _declared():
+    from atlas_mpc.config import _SECTIONS
+    from atlas_mpc.params import spec_of
+
+    for table, (cls, _) in _SECTIONS.items():
+        for f in dataclasses.fields(cls):
+            s = spec_of(f)
+            if s is not None:
+                yield table, f.name, s
+
+
+def test_every_field_is_declared_with_a_meaning():
+    """Every configuration field carries its declaration (kind, unit, meaning)."""
+    from atlas_mpc.config import _SECTIONS
+
+    declared = {(t, n) for t, n, _ in _declared()}
+    for table, (cls, _) in _SECTIONS.items():
+        for f in dataclasses.fields(cls):
+            assert (table, f.name) in declared, f"{table}.{f.name} has no declaration"
+    assert all(s.doc for _, _, s in _declared())
+
+
+@pytest.mark.parametrize(
+    ("table", "name", "spec"),
+    [d for d in _declared() if d[2].kind in ("real", "int") and (d[2].lo, d[2].hi) != (None, None)],
+    ids=lambda x: x if isinstance(x, str) else "",
+)
+def test_every_declared_bound_is_refused_by_name(table, name, spec):
+    """Claim: a value just beyond a declared bound is refused, naming the TOML key."""
+    key = f"{table}.{name}_deg" if spec.degrees else f"{table}.{name}"
+    outside = []
+    for bound, is_open, sign in ((spec.lo, spec.lo_open, -1), (spec.hi, spec.hi_open, 1)):
+        if bound is None:
+            continue
+        if spec.kind == "int":
+            outside.append(bound + sign * (0 if is_open else 1))
+        else:
+            outside.append(bound if is_open else bound + sign * 1e-6 * max(1.0, abs(bound)))
+    for value in outside:
+        with pytest.raises(ConfigError) as err:
+            Config().replace(key, value)
+        assert err.value.field == key

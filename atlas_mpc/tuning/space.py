@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -169,14 +168,9 @@ class SearchSpace:
 
     @classmethod
     def load(cls, path: str | Path) -> SearchSpace:
-        p = Path(path)
-        try:
-            data = tomllib.loads(p.read_text(encoding="utf-8"))
-        except OSError as exc:
-            raise ConfigError(f"cannot read: {exc.strerror}", file=str(p)) from None
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"invalid TOML: {exc}", file=str(p)) from None
-        return cls.from_dict(data, file=str(p))
+        from atlas_mpc.config import read_toml
+
+        return cls.from_dict(read_toml(path), file=str(Path(path)))
 
     def grid(self) -> dict[str, list]:
         """The full grid (``grid`` sampler)."""
