@@ -51,6 +51,7 @@ def test_a_failed_qp_is_kept_saved_and_solved_again_offline(tmp_path):
     H, q, A, g, _ = hp.qp_data(w0, p)
     np.testing.assert_allclose(qp.H.toarray(), H.sparse().toarray(), rtol=0, atol=DATA_TOL)
     np.testing.assert_allclose(qp.q, np.asarray(q).ravel(), rtol=0, atol=DATA_TOL)
+    np.testing.assert_allclose(qp.A.toarray(), A.sparse().toarray(), rtol=0, atol=DATA_TOL)
     np.testing.assert_allclose(qp.lba, pr.lbg - np.asarray(g).ravel(), atol=DATA_TOL)
     x, stats = qp.solve("qpoases", printLevel="none")
     assert stats["success"]
