@@ -376,8 +376,10 @@ HOSTILE_VALUES = [math.nan, math.inf, -math.inf, -1, 0, 1e300, "x", True, [], {}
 
 
 @pytest.mark.parametrize(
-    "section", ["platform", "perception", "mpc", "solver", "simulation", "washout", "lqr"]
-)
+    "section",
+    ["platform", "gantry", "perception", "mpc", "solver", "simulation", "washout", "lqr",
+     "live", "optimum"],
+)  # fmt: skip
 def test_every_field_survives_every_hostile_value(section):
     """Every key of every table, given NaN, ±inf, negative, zero, huge, a string, a
     boolean, a list or a table, either builds a valid configuration or raises a
@@ -610,11 +612,16 @@ def test_load_config_of_a_directory_is_a_clean_error(tmp_path):
         load_config(tmp_path)
 
 
-def test_errors_are_atlas_errors():
-    """The output error is an AtlasMpcError (the CLI reports it in one line)."""
-    from atlas_mpc.errors import OutputError
-
-    assert issubclass(OutputError, AtlasMpcError)
+def test_an_output_error_is_one_line_and_exit_code_2(tmp_path, capsys):
+    """An output that cannot be written (a file where the run directory should go) ends
+    in one line naming it, exit code 2, the file untouched: the CLI reports every
+    AtlasMpcError so, never a traceback."""
+    blocker = tmp_path / "taken"
+    blocker.write_text("mine\n")
+    assert main(["cue", "car_braking_emergency", "--out", str(blocker)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(blocker) in err[0] and "Traceback" not in err[0]
+    assert blocker.read_text() == "mine\n"
 
 
 def test_shipped_defaults_file_is_the_default_configuration(capsys, tmp_path):

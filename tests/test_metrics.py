@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from atlas_mpc.config import PerceptionParams
-from atlas_mpc.metrics import cueing_score, perceived_signals
+from atlas_mpc.metrics import cueing_score
 
 
 def test_identical_signals_score_zero():
@@ -19,9 +19,33 @@ def test_identical_signals_score_zero():
     assert all(c == pytest.approx(1.0) for c in s.corr_specific_force_axes)
 
 
+#: docs/design.md §5, typed here: the otolith K_o (1 + τ_n s)/((1 + τ_1 s)(1 + τ_2 s)) and
+#: the canal K_c τ_l τ_a s²/((1 + τ_l s)(1 + τ_a s)), per axis.
+OTOLITH = ([0.4 * 10.0, 0.4], np.polymul([5.0, 1.0], [0.016, 1.0]))
+CANAL = ([1.0 * 5.73 * 80.0, 0.0, 0.0], np.polymul([5.73, 1.0], [80.0, 1.0]))
+#: Two discretisations of the same filters agree to this (relative, in E).
+E_CROSS_RTOL = 1e-9
+
+
+def _perceive(u: np.ndarray, dt: float, tf) -> np.ndarray:
+    """One channel through ``tf``: SciPy's state space, zero-order hold, started at the
+    steady state of the first sample (as the score's model is)."""
+    from scipy import signal
+
+    A, B, C, D = signal.tf2ss(*tf)
+    Ad, Bd, Cd, Dd, _ = signal.cont2discrete((A, B, C, D), dt, method="zoh")
+    x = np.linalg.solve(np.eye(Ad.shape[0]) - Ad, Bd[:, 0] * u[0])
+    y = np.empty(u.size)
+    for k, uk in enumerate(u):
+        y[k] = (Cd @ x)[0] + Dd[0, 0] * uk
+        x = Ad @ x + Bd[:, 0] * uk
+    return y
+
+
 def test_score_is_threshold_normalised_rmse():
-    """E = RMSE_f/0.17 + RMSE_ω/0.0524 with RMSE of the perceived vector error; checked
-    against the perceived signals computed separately."""
+    """E = RMSE_f/0.17 + RMSE_ω/0.0524 with RMSE of the perceived vector error; the
+    perceived signals computed independently (the design doc's transfer functions
+    through SciPy's zero-order hold, not the package's vestibular model)."""
     rng = np.random.default_rng(2)
     n, dt, p = 400, 0.05, PerceptionParams()
     f_ref = np.column_stack([np.sin(np.arange(n) * 0.05), np.zeros(n), np.full(n, 9.81)])
@@ -29,12 +53,18 @@ def test_score_is_threshold_normalised_rmse():
     f_pl = f_ref + rng.normal(scale=0.3, size=(n, 3))
     w_pl = w_ref + rng.normal(scale=0.05, size=(n, 3))
     s = cueing_score(f_pl, w_pl, f_ref, w_ref, dt, p)
-    fp, wp = perceived_signals(f_pl, w_pl, dt, p)
-    fr, wr = perceived_signals(f_ref, w_ref, dt, p)
-    rf = np.sqrt(np.mean(np.sum((fp - fr) ** 2, axis=1)))
-    rw = np.sqrt(np.mean(np.sum((wp - wr) ** 2, axis=1)))
-    assert s.E == pytest.approx(rf / 0.17 + rw / 0.0524, rel=1e-12)
-    assert s.rmse_specific_force_axes[2] == pytest.approx(np.sqrt(np.mean((fp - fr)[:, 2] ** 2)))
+
+    def err(a, b, tf):
+        return np.column_stack([_perceive(a[:, i], dt, tf) - _perceive(b[:, i], dt, tf)
+                                for i in range(3)])  # fmt: skip
+
+    ef, ew = err(f_pl, f_ref, OTOLITH), err(w_pl, w_ref, CANAL)
+    rf = np.sqrt(np.mean(np.sum(ef**2, axis=1)))
+    rw = np.sqrt(np.mean(np.sum(ew**2, axis=1)))
+    assert s.E == pytest.approx(rf / 0.17 + rw / 0.0524, rel=E_CROSS_RTOL)
+    assert s.rmse_specific_force_axes[2] == pytest.approx(
+        np.sqrt(np.mean(ef[:, 2] ** 2)), rel=E_CROSS_RTOL
+    )
     assert s.corr_angular_velocity_axes[0] is None or abs(s.corr_angular_velocity_axes[0]) < 1
 
 

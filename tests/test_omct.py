@@ -92,17 +92,24 @@ def test_washout_on_the_ideal_platform_reproduces_its_transfer_function(row):
         assert not pt.limited
 
 
-def test_mpc_point_runs_in_real_time_mode_within_limits():
-    """An MPC test point runs with the hold preview and stays within every limit at a
-    small roll-rate input."""
-    cfg = fast_config(10)
-    pt = omct_point(
-        dataclasses.replace(cfg, mpc=dataclasses.replace(cfg.mpc, preview="hold")),
-        "mpc",
-        "roll",
-        3.0,
-    )
-    assert math.isfinite(pt.gain) and pt.violations == 0
+#: The hold-preview MPC's roll-rate response at 3 rad/s: gain within this of 1 …
+HOLD_GAIN_TOL = 0.05
+#: … and phase within this [deg] of a one-control-period delay, −ω Δt.
+HOLD_PHASE_TOL_DEG = 2.0
+
+
+def test_mpc_point_in_real_time_mode_is_a_one_period_delay():
+    """Claim: in real-time mode (hold preview) the MPC's roll-rate response at 3 rad/s,
+    far above the canals' corner (1/5.73 rad/s) and well inside the platform's limits,
+    is the input delayed by the one control period the held reference lags: gain 1 and
+    phase −ω Δt (closed form), with no violation."""
+    cfg = fast_config(10).replace("mpc.preview", "hold")
+    omega = 3.0
+    pt = omct_point(cfg, "mpc", "roll", omega)
+    assert pt.gain == pytest.approx(1.0, abs=HOLD_GAIN_TOL)
+    delay_deg = -np.degrees(omega * cfg.mpc.control_period)
+    assert pt.phase_deg == pytest.approx(delay_deg, abs=HOLD_PHASE_TOL_DEG)
+    assert pt.violations == 0
 
 
 @pytest.mark.slow
