@@ -25,7 +25,7 @@ from atlas_mpc.config import Config, SimulationParams, config_from_dict, load_co
 from atlas_mpc.controllers.base import PlatformState
 from atlas_mpc.controllers.mpc import MpcController
 from atlas_mpc.controllers.safety import SafetyCheck
-from atlas_mpc.errors import AtlasMpcError, ConfigError
+from atlas_mpc.errors import ConfigError
 from atlas_mpc.metrics import run_metrics
 from atlas_mpc.outputs import dumps_json
 from atlas_mpc.profilegen.writer import write_profile_csv

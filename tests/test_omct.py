@@ -5,7 +5,6 @@ outputs."""
 from __future__ import annotations
 
 import csv
-import dataclasses
 import json
 import math
 
