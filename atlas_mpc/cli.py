@@ -556,6 +556,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_check)
 
     _import_parser(sub)
+    _fit_predictor_parser(sub)
     _live_parsers(sub, PREVIEWS, CONTROLLERS)
 
     p = sub.add_parser("profiles", help="list the bundled profiles (use a name as a file)")
@@ -749,6 +750,48 @@ def _sanity_options(p: argparse.ArgumentParser, *, vehicle: bool = True) -> None
             choices=VEHICLES,
             help="vehicle class for the plausibility limits (default: from the profile)",
         )
+
+
+def _fit_predictor_parser(sub) -> None:
+    p = sub.add_parser(
+        "fit-predictor",
+        help="fit the predict preview's reference predictor on a profile library, "
+        "cross-validated with each profile class held out",
+    )
+    p.add_argument("profiles", nargs="+", help="profile files, directories or bundled names")
+    p.add_argument("--out", metavar="FILE", required=True, help="the predictor (.npz)")
+    p.add_argument("--config", metavar="FILE", help="TOML configuration file")
+    p.add_argument("--force", action="store_true", help="replace an existing --out file")
+    _sanity_options(p, vehicle=False)
+    p.set_defaults(func=_cmd_fit_predictor)
+
+
+def _cmd_fit_predictor(args: argparse.Namespace) -> int:
+    from atlas_mpc.config import load_config
+    from atlas_mpc.jobs import fit_predictor
+
+    table, chosen, model = fit_predictor(
+        args.profiles, args.out, config=load_config(args.config), force=args.force,
+        sanity=not args.skip_sanity,
+    )  # fmt: skip
+    names = list(next(iter(table.values())))
+    print("prediction error (perceived units, trust-weighted) with each class held out:")
+    print("| held out | " + " | ".join(names) + " |")
+    print("|---|" + "---|" * len(names))
+    for cls, row in table.items():
+        print(f"| {cls} | " + " | ".join(f"{row[k]:.3f}" for k in names) + " |")
+    mean = {k: sum(row[k] for row in table.values()) / len(table) for k in names}
+    print("| mean | " + " | ".join(f"{mean[k]:.3f}" for k in names) + " |")
+    print(f"wrote {args.out}: the linear predictor (ridge {model.ridge:g}) fitted on "
+          f"{len(model.trained_on)} profiles; use it with [mpc] preview = \"predict\", "
+          f"predictor = \"{args.out}\"")  # fmt: skip
+    if not chosen.startswith("linear"):
+        fitted = min(mean[k] for k in names if k.startswith("linear"))
+        print(
+            f"note: cross-validation prefers {chosen!r} ({mean[chosen]:.3f}) to the fitted "
+            f"predictor ({fitted:.3f})"
+        )
+    return 0
 
 
 def _import_parser(sub) -> None:

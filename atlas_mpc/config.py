@@ -433,6 +433,13 @@ class MpcParams:
     predict_time: float = param(
         0.3, "s", "how long the predicted trend goes on (its damping)", **POS
     )
+    predictor: str = param(
+        "",
+        "",
+        "a fitted predictor file (atlas-mpc fit-predictor) for the predict preview; "
+        "empty: the damped trend",
+        kind="custom",
+    )
     # with a predicted window (hold, decay) the tracking weights fade as exp(−t/τ) over the
     # horizon, τ = this + the time the reference has been steady (controllers.mpc)
     preview_confidence_time: float = param(
@@ -495,6 +502,9 @@ class MpcParams:
     def __post_init__(self) -> None:
         p = "mpc."
         validate(self, "mpc")
+        if not isinstance(self.predictor, str):
+            raise ConfigError("must be a file path (a string)", field=p + "predictor",
+                              value=self.predictor)  # fmt: skip
         if self.control_period > self.dt:
             raise ConfigError(
                 f"control period must lie between {MIN_DT:g} s and mpc.dt ({self.dt:g} s)",

@@ -607,3 +607,43 @@ def omct(
         (tmp / "report.html").write_text(page, encoding="utf-8")
     store.discard()
     return Path(out_dir)
+
+
+def fit_predictor(
+    profiles: list[str | Path],
+    out: str | Path,
+    *,
+    config: Config | None = None,
+    force: bool = False,
+    sanity: bool = True,
+):
+    """Fit the ``predict`` preview's linear predictor (:mod:`atlas_mpc.predictor`) on
+    ``profiles`` (files, directories, bundled names; their class is the part of the name
+    before the first ``_``), after cross-validating it against the fixed rules with each
+    class held out. Writes ``out`` (``.npz``; an existing file only with ``force``).
+    Returns ``(cross-validation table, the candidate it selects, the predictor)``."""
+    from atlas_mpc import predictor as P
+
+    config = config or Config()
+    out = Path(out)
+    if out.exists() and not force:
+        raise AtlasMpcError(f"{out} exists; pass force=True (--force) to replace it")
+    if out.suffix != ".npz":
+        raise AtlasMpcError(f"{out}: a predictor file ends in .npz")
+    named = []
+    for p in _expand(profiles):
+        _, prof = load_reference(p, None, config, sanity=sanity)
+        named.append((Path(p).stem if Path(p).exists() else str(p), prof))
+    classes = P.profile_classes(named)
+    dt, m = config.mpc.control_period, config.mpc
+    table = P.cross_validate(classes, dt, decay_time=m.preview_decay_time,
+                             trend_time=m.predict_time, tau=m.preview_confidence_time)  # fmt: skip
+    linear = [k for k in next(iter(table.values())) if k.startswith("linear")]
+    best_linear = min(linear, key=lambda k: np.mean([row[k] for row in table.values()]))
+    ridge = float(best_linear.split("ridge ")[1].rstrip(")"))
+    model = P.fit([p for _, p in named], dt, ridge, tuple(n for n, _ in named))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.stem}.tmp.npz")
+    model.save(tmp)
+    tmp.replace(out)
+    return table, P.select(table), model

@@ -284,10 +284,13 @@ def make_source(
     decay_time: float = 0.3,
     predict_window: float = 0.1,
     predict_time: float = 0.3,
+    predictor: str = "",
+    dt: float = 0.01,
 ) -> ReferenceSource:
     """A source of kind ``kind`` (:data:`SOURCES`); ``oracle`` needs the whole
     ``profile`` (on a uniform grid), ``decay`` its time constant [s], ``predict`` its
-    fit window and trend time [s]."""
+    fit window and trend time [s], or a fitted ``predictor`` file
+    (:mod:`atlas_mpc.predictor`) for samples every ``dt`` [s]."""
     kind = str(kind)
     if kind == "oracle":
         if profile is None:
@@ -297,6 +300,10 @@ def make_source(
         return HoldSource()
     if kind == "decay":
         return DecaySource(decay_time)
+    if kind == "predict" and predictor:
+        from atlas_mpc.predictor import LearnedSource, load_predictor
+
+        return LearnedSource(load_predictor(predictor), dt)
     if kind == "predict":
         return PredictSource(predict_window, predict_time)
     raise AtlasMpcError(f"unknown reference source {kind!r}; available: {', '.join(SOURCES)}")
@@ -306,4 +313,5 @@ def source_for(config, profile=None) -> ReferenceSource:
     """The source ``config.mpc.preview`` names (``profile`` for the oracle)."""
     m = config.mpc
     return make_source(m.preview, profile, decay_time=m.preview_decay_time,
-                       predict_window=m.predict_window, predict_time=m.predict_time)  # fmt: skip
+                       predict_window=m.predict_window, predict_time=m.predict_time,
+                       predictor=m.predictor, dt=m.control_period)  # fmt: skip
