@@ -126,8 +126,8 @@ class PlatformParams:
         r_h, occupant's head relative to the sphere centre, body frame B [m].
     """
 
-    sphere_radius: float = param(1.45, "m", "sphere radius ‖R‖", lo=0, lo_open=True)
-    wheel_radius: float = param(0.15, "m", "omni-wheel radius r_z", lo=0, lo_open=True)
+    sphere_radius: float = param(1.45, "m", "sphere radius ‖R‖", lo=0.1, hi=10.0)
+    wheel_radius: float = param(0.15, "m", "omni-wheel radius r_z", lo=0.01, hi=2.0)
     alpha: float = param(
         math.radians(40.0),
         "rad",
@@ -145,7 +145,7 @@ class PlatformParams:
         kind="custom",
         degrees=True,
     )
-    mass: float = param(600.0, "kg", "mass of shell, cockpit and occupant", lo=0, lo_open=True)
+    mass: float = param(600.0, "kg", "mass of shell, cockpit and occupant", lo=1.0, hi=100000.0)
     inertia: tuple[tuple[float, ...], ...] = param(
         ((520.0, 0.0, 0.0), (0.0, 560.0, 0.0), (0.0, 0.0, 500.0)),
         "kg·m²",
@@ -154,14 +154,21 @@ class PlatformParams:
         kind="custom",
     )
     friction_coefficient: float = param(
-        0.5, "-", "wheel–sphere friction coefficient μ", lo=0, lo_open=True
+        0.5, "-", "wheel–sphere friction coefficient μ", lo=0.01, hi=5.0
     )
-    torque_max: float = param(200.0, "N·m", "motor torque limit |τ_k|", lo=0, lo_open=True)
-    wheel_speed_max: float = param(40.0, "rad/s", "wheel speed limit |ω_k|", lo=0, lo_open=True)
-    normal_force_min: float = param(200.0, "N", "smallest admissible contact normal force", lo=0)
-    preload: float = param(0.0, "N", "downward hold-down force on the sphere", lo=0)
+    torque_max: float = param(200.0, "N·m", "motor torque limit |τ_k|", lo=0.01, hi=100000.0)
+    wheel_speed_max: float = param(40.0, "rad/s", "wheel speed limit |ω_k|", lo=0.01, hi=10000.0)
+    normal_force_min: float = param(
+        200.0, "N", "smallest admissible contact normal force", lo=0, hi=1000000.0
+    )
+    preload: float = param(0.0, "N", "downward hold-down force on the sphere", lo=0, hi=10000000.0)
     head_offset: tuple[float, float, float] = param(
-        (0.0, 0.0, 0.0), "m", "occupant's head relative to the centre, in B", kind="vec3"
+        (0.0, 0.0, 0.0),
+        "m",
+        "occupant's head relative to the centre, in B",
+        kind="vec3",
+        lo=-10.0,
+        hi=10.0,
     )
 
     def __post_init__(self) -> None:
@@ -258,16 +265,11 @@ def section_from_table(
     for key, value in table.items():
         if key in degree_keys:
             target, is_seq = degree_keys[key]
-            try:
-                kwargs[target] = (
-                    [math.radians(float(v)) for v in value]
-                    if is_seq
-                    else math.radians(float(value))
-                )
-            except (TypeError, ValueError):
-                raise ConfigError(
-                    "must be numeric degrees", field=f"{section}.{key}", value=value
-                ) from None
+            value_deg = _degrees_to_radians(value, f"{section}.{key}")
+            if is_seq != isinstance(value_deg, tuple):
+                need = "a list of numbers of degrees" if is_seq else "a number of degrees"
+                raise ConfigError(f"must be {need}", field=f"{section}.{key}", value=value)
+            kwargs[target] = list(value_deg) if is_seq else value_deg
         elif key in names and key not in radian_fields:
             kwargs[key] = value
         else:
@@ -306,9 +308,10 @@ class GantryParams:
         kind="vec3",
         lo=0,
         lo_open=True,
+        hi=100.0,
     )
     velocity_max: tuple[float, float, float] = param(
-        (1.5, 1.5, 1.0), "m/s", "speed limit per axis", kind="vec3", lo=0, lo_open=True
+        (1.5, 1.5, 1.0), "m/s", "speed limit per axis", kind="vec3", lo=0, lo_open=True, hi=100.0
     )
     acceleration_max: tuple[float, float, float] = param(
         (5.0, 5.0, 4.0),
@@ -317,6 +320,7 @@ class GantryParams:
         kind="vec3",
         lo=0,
         lo_open=True,
+        hi=100.0,
     )
     lag_time_constant: float = param(0.02, "s", "the servo's first-order lag", lo=0, hi=1)
     braking_fraction: float = param(
@@ -370,22 +374,32 @@ class PerceptionParams:
     ``f̂/f = K_o (1 + τ_n s) / ((1 + τ_1 s)(1 + τ_2 s))``, per axis.
     """
 
-    canal_gain: float = param(1.0, "-", "canal gain K_c", **POS)
-    canal_tau_long: float = param(5.73, "s", "canal long time constant τ_l", **POS)
-    canal_tau_adapt: float = param(80.0, "s", "canal adaptation time constant τ_a", **POS)
-    otolith_gain: float = param(0.4, "-", "otolith gain K_o", **POS)
-    otolith_tau_lead: float = param(10.0, "s", "otolith lead time constant τ_n", **POS)
-    otolith_tau_1: float = param(5.0, "s", "otolith lag τ_1", **POS)
-    otolith_tau_2: float = param(0.016, "s", "otolith lag τ_2", **POS)
+    canal_gain: float = param(1.0, "-", "canal gain K_c", lo=0.001, hi=100.0)
+    canal_tau_long: float = param(5.73, "s", "canal long time constant τ_l", lo=0.001, hi=10000.0)
+    canal_tau_adapt: float = param(
+        80.0, "s", "canal adaptation time constant τ_a", lo=0.001, hi=10000.0
+    )
+    otolith_gain: float = param(0.4, "-", "otolith gain K_o", lo=0.001, hi=100.0)
+    otolith_tau_lead: float = param(
+        10.0, "s", "otolith lead time constant τ_n", lo=0.001, hi=10000.0
+    )
+    otolith_tau_1: float = param(5.0, "s", "otolith lag τ_1", lo=0.001, hi=10000.0)
+    otolith_tau_2: float = param(0.016, "s", "otolith lag τ_2", lo=0.001, hi=10000.0)
     tilt_rate_threshold: float = param(
         math.radians(3.0),
         "rad/s",
         "perception threshold of roll and pitch rate",
         degrees=True,
-        **POS,
+        lo=0,
+        lo_open=True,
+        hi=90.0,
     )
-    score_specific_force: float = param(0.17, "m/s²", "E's specific-force normaliser", **POS)
-    score_angular_velocity: float = param(0.0524, "rad/s", "E's angular-velocity normaliser", **POS)
+    score_specific_force: float = param(
+        0.17, "m/s²", "E's specific-force normaliser", lo=0.001, hi=100.0
+    )
+    score_angular_velocity: float = param(
+        0.0524, "rad/s", "E's angular-velocity normaliser", lo=0.001, hi=100.0
+    )
 
     def __post_init__(self) -> None:
         validate(self, "perception")
@@ -428,10 +442,14 @@ class MpcParams:
         16, "", "N, the number of shooting intervals", kind="int", lo=1, hi=MAX_HORIZON_STEPS
     )
     preview: Preview = param(Preview.ORACLE, "", "the reference over the horizon", kind="custom")
-    preview_decay_time: float = param(0.3, "s", "time constant of the decay preview", **POS)
-    predict_window: float = param(0.1, "s", "the predict preview's trend fit over the past", **POS)
+    preview_decay_time: float = param(
+        0.3, "s", "time constant of the decay preview", lo=0.001, hi=100.0
+    )
+    predict_window: float = param(
+        0.1, "s", "the predict preview's trend fit over the past", lo=0.001, hi=10.0
+    )
     predict_time: float = param(
-        0.3, "s", "how long the predicted trend goes on (its damping)", **POS
+        0.3, "s", "how long the predicted trend goes on (its damping)", lo=0.001, hi=100.0
     )
     predictor: str = param(
         "",
@@ -457,25 +475,33 @@ class MpcParams:
         choices=("exact", "superposition"),
     )
     weight_specific_force: float = param(
-        55.08, "1/(m/s²)²", "perceived specific-force error", **NONNEG
+        55.08, "1/(m/s²)²", "perceived specific-force error", lo=0, hi=1000000000000.0
     )
     weight_angular_velocity: float = param(
-        1999.0, "1/(rad/s)²", "perceived angular-velocity error", **NONNEG
+        1999.0, "1/(rad/s)²", "perceived angular-velocity error", lo=0, hi=1000000000000.0
     )
-    weight_torque: float = param(3.571e-8, "1/(N·m)²", "wheel torque", **NONNEG)
-    weight_torque_rate: float = param(5.405e-8, "1/(N·m/s)²", "wheel torque rate", **NONNEG)
+    weight_torque: float = param(3.571e-8, "1/(N·m)²", "wheel torque", lo=0, hi=1000000000000.0)
+    weight_torque_rate: float = param(
+        5.405e-8, "1/(N·m/s)²", "wheel torque rate", lo=0, hi=1000000000000.0
+    )
     weight_tilt_rate: float = param(
-        342.8, "1/(rad/s)²", "false roll/pitch rate beyond the threshold", **NONNEG
+        342.8, "1/(rad/s)²", "false roll/pitch rate beyond the threshold", lo=0, hi=1000000000000.0
     )
     weight_rate_tracking: float = param(
-        20.99, "1/(rad/s)²", "raw body-rate error (washout)", **NONNEG
+        20.99, "1/(rad/s)²", "raw body-rate error (washout)", lo=0, hi=1000000000000.0
     )
-    weight_gantry_position: float = param(1.866, "1/m²", "gantry washout of position", **NONNEG)
-    weight_gantry_velocity: float = param(24.97, "1/(m/s)²", "gantry washout of velocity", **NONNEG)
+    weight_gantry_position: float = param(
+        1.866, "1/m²", "gantry washout of position", lo=0, hi=1000000000000.0
+    )
+    weight_gantry_velocity: float = param(
+        24.97, "1/(m/s)²", "gantry washout of velocity", lo=0, hi=1000000000000.0
+    )
     weight_gantry_acceleration: float = param(
-        4.049e-3, "1/(m/s²)²", "gantry acceleration", **NONNEG
+        4.049e-3, "1/(m/s²)²", "gantry acceleration", lo=0, hi=1000000000000.0
     )
-    weight_gantry_jerk: float = param(3.279e-5, "1/(m/s³)²", "gantry jerk", **NONNEG)
+    weight_gantry_jerk: float = param(
+        3.279e-5, "1/(m/s³)²", "gantry jerk", lo=0, hi=1000000000000.0
+    )
     rk4_substeps: int = param(
         1, "", "the sphere's RK4 steps per 0.1 s of a stage", kind="int", lo=1, hi=50
     )
@@ -603,7 +629,7 @@ class SolverParams:
 
     name: str = param("rti", "", "preset", kind="choice", choices=SOLVERS)
     max_iter: int = param(100, "", "IPOPT iterations", kind="int", lo=1, hi=100_000)
-    tol: float = param(1e-6, "", "IPOPT tolerance", **POS)
+    tol: float = param(1e-6, "", "IPOPT tolerance", lo=1e-14, hi=1.0)
     print_level: int = param(0, "", "IPOPT's print level", kind="int", lo=0, hi=12)
     linear_solver: str = param(
         "mumps", "", "IPOPT's linear solver", kind="choice", choices=IPOPT_LINEAR_SOLVERS
@@ -616,10 +642,10 @@ class SolverParams:
     )
     compile: bool = param(True, "", "compile the solver's functions to C (cached)", kind="bool")
     regularisation: float = param(
-        1e-8, "", "added to the Gauss–Newton Hessian's diagonal", **NONNEG
+        1e-8, "", "added to the Gauss–Newton Hessian's diagonal", lo=0, hi=1000000.0
     )
     report_cost: bool = param(False, "", "evaluate the cost after each rti solve", kind="bool")
-    qp_tol: float = param(1e-4, "", "hpipm's residual tolerances", **POS)
+    qp_tol: float = param(1e-4, "", "hpipm's residual tolerances", lo=1e-14, hi=1.0)
     qp_solver: str = param("daqp", "", "the rti QP back-end", kind="choice", choices=QP_SOLVERS)
     qp_max_iter: int = param(1000, "", "iterations per QP of rti", kind="int", lo=1, hi=100_000)
 
@@ -666,10 +692,10 @@ class WashoutParams:
     """
 
     rotational_break_frequency: float = param(
-        0.5, "rad/s", "ω_r of the rotational high-pass", **POS
+        0.5, "rad/s", "ω_r of the rotational high-pass", lo=0.001, hi=1000.0
     )
-    tilt_frequency: float = param(5.0, "rad/s", "ω_t of the tilt low-pass", **POS)
-    tilt_damping: float = param(1.0, "-", "ζ_t of the tilt low-pass", **POS)
+    tilt_frequency: float = param(5.0, "rad/s", "ω_t of the tilt low-pass", lo=0.001, hi=1000.0)
+    tilt_damping: float = param(1.0, "-", "ζ_t of the tilt low-pass", lo=0.001, hi=100.0)
     tilt_max: float = param(
         math.radians(60.0),
         "rad",
@@ -684,14 +710,16 @@ class WashoutParams:
     # ω_n²) · s/(s + ω_b), per axis; chosen so that the bundled profiles stay inside the
     # default stroke (README, "Baselines")
     translational_gain: tuple[float, float, float] = param(
-        (0.4, 0.4, 0.1), "-", "k_t per axis of G", kind="vec3", lo=0
+        (0.4, 0.4, 0.1), "-", "k_t per axis of G", kind="vec3", lo=0, hi=100.0
     )
     translational_frequency: float = param(
-        2.5, "rad/s", "ω_n of the translational high-pass", **POS
+        2.5, "rad/s", "ω_n of the translational high-pass", lo=0.001, hi=1000.0
     )
-    translational_damping: float = param(1.0, "-", "ζ_n of the translational high-pass", **POS)
+    translational_damping: float = param(
+        1.0, "-", "ζ_n of the translational high-pass", lo=0.001, hi=100.0
+    )
     translational_break_frequency: float = param(
-        0.5, "rad/s", "ω_b of the translational high-pass", **POS
+        0.5, "rad/s", "ω_b of the translational high-pass", lo=0.001, hi=1000.0
     )
 
     def __post_init__(self) -> None:
@@ -704,16 +732,22 @@ class LqrParams:
     (Bryson's rule with the acceptable attitude, rate and torque sizes); per gantry
     axis ``Q = diag(1/p², 1/v²)``, ``R = 1/a²``."""
 
-    attitude_error: float = param(0.05, "rad", "acceptable attitude error", **POS)
-    rate_error: float = param(0.2, "rad/s", "acceptable rate error", **POS)
-    torque: float = param(200.0, "N·m", "acceptable torque", **POS)
+    attitude_error: float = param(0.05, "rad", "acceptable attitude error", lo=1e-06, hi=1000000.0)
+    rate_error: float = param(0.2, "rad/s", "acceptable rate error", lo=1e-06, hi=1000000.0)
+    torque: float = param(200.0, "N·m", "acceptable torque", lo=1e-06, hi=1000000.0)
     feedforward: bool = param(
         True, "", "inverse-dynamics feed-forward of the reference", kind="bool"
     )
     # gantry axes (double integrators tracking the washout's translational channel)
-    gantry_position_error: float = param(0.02, "m", "acceptable gantry position error", **POS)
-    gantry_velocity_error: float = param(0.1, "m/s", "acceptable gantry velocity error", **POS)
-    gantry_acceleration: float = param(2.0, "m/s²", "acceptable gantry acceleration", **POS)
+    gantry_position_error: float = param(
+        0.02, "m", "acceptable gantry position error", lo=1e-06, hi=1000000.0
+    )
+    gantry_velocity_error: float = param(
+        0.1, "m/s", "acceptable gantry velocity error", lo=1e-06, hi=1000000.0
+    )
+    gantry_acceleration: float = param(
+        2.0, "m/s²", "acceptable gantry acceleration", lo=1e-06, hi=1000000.0
+    )
 
     def __post_init__(self) -> None:
         validate(self, "lqr")
@@ -725,32 +759,48 @@ class LiveParams:
     to neutral and the real-time budget. Times in seconds."""
 
     stream_timeout: float = param(
-        0.25, "s", "no vehicle sample this long: wash out to neutral", **POS
+        0.25, "s", "no vehicle sample this long: wash out to neutral", lo=0.0001, hi=3600.0
     )
-    platform_timeout: float = param(0.1, "s", "no platform state this long: brake and stop", **POS)
+    platform_timeout: float = param(
+        0.1, "s", "no platform state this long: brake and stop", lo=0.0001, hi=3600.0
+    )
     platform_wait: float = param(
-        0.004, "s", "how long a period waits for the platform's answer", **POS
+        0.004, "s", "how long a period waits for the platform's answer", lo=0.0001, hi=3600.0
     )
-    neutral_time_constant: float = param(0.5, "s", "the reference's decay toward neutral", **POS)
-    resume_time: float = param(1.0, "s", "the blend from neutral back to the stream", **POS)
-    restart_after: float = param(0.5, "s", "time going backwards this long: a restart", **POS)
-    shutdown_timeout: float = param(60.0, "s", "longest wash-out at the end", **POS)
-    brake_time: float = param(1.0, "s", "the brake after the platform state is lost", **POS)
+    neutral_time_constant: float = param(
+        0.5, "s", "the reference's decay toward neutral", lo=0.0001, hi=3600.0
+    )
+    resume_time: float = param(
+        1.0, "s", "the blend from neutral back to the stream", lo=0.0001, hi=3600.0
+    )
+    restart_after: float = param(
+        0.5, "s", "time going backwards this long: a restart", lo=0.0001, hi=3600.0
+    )
+    shutdown_timeout: float = param(60.0, "s", "longest wash-out at the end", lo=0.0001, hi=3600.0)
+    brake_time: float = param(
+        1.0, "s", "the brake after the platform state is lost", lo=0.0001, hi=3600.0
+    )
     time_budget_ms: float = param(
-        6.0, "ms", "the step's budget where solver.time_budget_ms is inf", **POS
+        6.0, "ms", "the step's budget where solver.time_budget_ms is inf", lo=0.01, hi=10000.0
     )
-    neutral_tilt: float = param(0.02, "rad", "neutral: roll and pitch within this", **POS)
-    neutral_rate: float = param(0.01, "rad/s", "neutral: body rates within this", **POS)
+    neutral_tilt: float = param(
+        0.02, "rad", "neutral: roll and pitch within this", lo=1e-06, hi=100.0
+    )
+    neutral_rate: float = param(
+        0.01, "rad/s", "neutral: body rates within this", lo=1e-06, hi=100.0
+    )
     neutral_position: float = param(
-        0.05, "m", "neutral: the gantry this close to its centre", **POS
+        0.05, "m", "neutral: the gantry this close to its centre", lo=1e-06, hi=100.0
     )
-    neutral_speed: float = param(0.02, "m/s", "neutral: the gantry this slow", **POS)
+    neutral_speed: float = param(0.02, "m/s", "neutral: the gantry this slow", lo=1e-06, hi=100.0)
     neutral_return_rate: float = param(
-        0.1, "rad/s", "the return to upright turns this fast at most", **POS
+        0.1, "rad/s", "the return to upright turns this fast at most", lo=1e-06, hi=100.0
     )
-    neutral_return_frequency: float = param(1.0, "rad/s", "the gantry's path to its centre", **POS)
-    neutral_return_speed: float = param(0.4, "m/s", "… its speed", **POS)
-    neutral_return_accel: float = param(0.4, "m/s²", "… its acceleration", **POS)
+    neutral_return_frequency: float = param(
+        1.0, "rad/s", "the gantry's path to its centre", lo=1e-06, hi=100.0
+    )
+    neutral_return_speed: float = param(0.4, "m/s", "… its speed", lo=1e-06, hi=100.0)
+    neutral_return_accel: float = param(0.4, "m/s²", "… its acceleration", lo=1e-06, hi=100.0)
 
     def __post_init__(self) -> None:
         validate(self, "live")
@@ -768,14 +818,14 @@ class OptimumParams:
     docs/design.md §12). Times in seconds."""
 
     grid_period: float = param(
-        0.05, "s", "the grid's interval, a whole number of control periods", **POS
+        0.05, "s", "the grid's interval, a whole number of control periods", lo=0.001, hi=1.0
     )
-    window: float = param(8.0, "s", "one IPOPT solve covers this much", **POS)
+    window: float = param(8.0, "s", "one IPOPT solve covers this much", lo=0.01, hi=600.0)
     overlap: float = param(
-        3.0, "s", "of each window, the last this much is solved again by the next", **NONNEG
+        3.0, "s", "of each window, the last this much is solved again by the next", lo=0, hi=600.0
     )
     max_iter: int = param(500, "", "IPOPT iterations per window", kind="int", lo=1, hi=100_000)
-    tol: float = param(1e-6, "", "IPOPT tolerance", **POS)
+    tol: float = param(1e-6, "", "IPOPT tolerance", lo=1e-14, hi=1.0)
     tracking_margin: float = param(
         0.04,
         "-",

@@ -49,14 +49,18 @@ def test_toml_loading_converts_degrees(tmp_path):
 BAD = [
     ("mas = 3", "platform.mas", "unknown key"),
     ("alpha = 0.5", "platform.alpha", "unknown key"),  # radians are not accepted in TOML
-    ("mass = 0", "platform.mass", "positive"),
-    ("mass = -600", "platform.mass", "positive"),
-    ("sphere_radius = 0", "platform.sphere_radius", "positive"),
-    ("wheel_radius = -0.1", "platform.wheel_radius", "positive"),
-    ("friction_coefficient = 0", "platform.friction_coefficient", "positive"),
-    ("torque_max = 0", "platform.torque_max", "positive"),
-    ("wheel_speed_max = -1", "platform.wheel_speed_max", "positive"),
-    ("normal_force_min = -1", "platform.normal_force_min", "non-negative"),
+    ("mass = 0", "platform.mass", "between 1 and 100000"),
+    ("mass = -600", "platform.mass", "between"),
+    ("sphere_radius = 0", "platform.sphere_radius", "between 0.1 and 10"),
+    ("sphere_radius = 1e308", "platform.sphere_radius", "between 0.1 and 10"),
+    ("wheel_radius = -0.1", "platform.wheel_radius", "between"),
+    ("wheel_radius = 5e-324", "platform.wheel_radius", "between 0.01 and 2"),
+    ("friction_coefficient = 0", "platform.friction_coefficient", "between"),
+    ("torque_max = 0", "platform.torque_max", "between"),
+    ("wheel_speed_max = -1", "platform.wheel_speed_max", "between"),
+    ("normal_force_min = -1", "platform.normal_force_min", "between 0 and"),
+    ("alpha_deg = true", "platform.alpha_deg", "degrees"),
+    ("beta_deg = [0, true, 240]", "platform.beta_deg", "degrees"),
     ("mass = nan", "platform.mass", "finite"),
     ("mass = 'heavy'", "platform.mass", "number"),
     ("inertia = [[520, 1, 0], [0, 560, 0], [0, 0, 500]]", "platform.inertia", "symmetric"),
@@ -158,3 +162,14 @@ def test_every_declared_bound_is_refused_by_name(table, name, spec):
         with pytest.raises(ConfigError) as err:
             Config().replace(key, value)
         assert err.value.field == key
+
+
+def test_a_degree_key_is_refused_in_degrees_under_its_own_name(tmp_path):
+    """Claim (issue 26): a degree key out of range is named as written, with the value
+    in degrees (not the radian field and a converted value)."""
+    f = tmp_path / "c.toml"
+    f.write_text("[perception]\ntilt_rate_threshold_deg = -1\n")
+    with pytest.raises(ConfigError) as exc:
+        load_config(f)
+    assert exc.value.field == "perception.tilt_rate_threshold_deg"
+    assert exc.value.value == pytest.approx(-1.0)

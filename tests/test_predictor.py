@@ -91,5 +91,5 @@ def test_fit_predictor_writes_a_file_the_predict_preview_uses(tmp_path, capsys):
 def test_a_file_that_is_no_predictor_is_named(tmp_path):
     bad = tmp_path / "x.npz"
     np.savez(bad, kind=np.array("other"))
-    with pytest.raises(AtlasMpcError, match="x.npz"):
+    with pytest.raises(AtlasMpcError, match=r"x\.npz"):
         P.load_predictor(bad)
