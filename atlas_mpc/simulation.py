@@ -388,6 +388,7 @@ def simulate(
     plant: Plant | None = None,
     progress: Callable[[int, int], None] | None = None,
     initial_state: PlatformState | np.ndarray | None = None,
+    warm_up: bool = True,
 ) -> SimulationResult:
     """Run ``controller`` in closed loop with ``plant`` over ``profile``.
 
@@ -410,6 +411,11 @@ def simulate(
         mismatch).
     initial_state
         A :class:`PlatformState`, or ``[q, Ω_B]``; default upright rest, gantry centred.
+    warm_up
+        Before the loop, let a controller that has one do its start-up solve
+        (``controller.warm_up(state, window)``, the MPC's cold start) on the first
+        sample, as a live loop does before its first period (the default, so that an
+        offline run computes what a live one does): no step of the run is a cold one.
     """
     dt = config.mpc.control_period
     state = _start(profile, dt, initial_state)
@@ -418,6 +424,11 @@ def simulate(
     source.reset()
     controller.reset(state)
     offsets = np.asarray(controller.window_offsets, float)
+    if warm_up and hasattr(controller, "warm_up") and profile.t.size:
+        t0 = float(profile.t[0])
+        source.push(t0, profile.f_ref[0], profile.omega_ref[0])
+        controller.warm_up(state, source.window(t0, offsets))
+        source.reset()
     rec = RunRecorder()
     x = state.to_vector()
     n = profile.t.size

@@ -27,7 +27,7 @@ def run(path: Path, budget_ms: float, preview: str) -> dict:
     import numpy as np
 
     from atlas_mpc.config import Config
-    from atlas_mpc.jobs import closed_loop, load_reference
+    from atlas_mpc.jobs import load_reference
     from atlas_mpc.metrics import run_metrics
 
     base = Config()
@@ -36,17 +36,21 @@ def run(path: Path, budget_ms: float, preview: str) -> dict:
         mpc=dataclasses.replace(base.mpc, preview=preview),
         solver=dataclasses.replace(base.solver, time_budget_ms=budget_ms),
     )
+    from atlas_mpc.controllers.mpc import MpcController
+    from atlas_mpc.simulation import simulate
+
     _, grid = load_reference(path, "flu", cfg)
-    result = closed_loop(cfg, grid, "mpc")
+    # the start-up solve before the loop, as live mode does it: every step counts
+    result = simulate(cfg, grid, MpcController(cfg), warm_up=True)
     m = run_metrics(result, cfg)
-    st = result.step_time_ms[1:]  # the first step is the start-up solve (exempt)
+    st = result.step_time_ms
     return {
         "profile": path.stem,
         "steps": int(result.t.size),
         "p50_ms": float(np.percentile(st, 50)),
         "p99_ms": float(np.percentile(st, 99)),
         "max_ms": float(np.max(st)),
-        "over_budget": int(np.count_nonzero(result.over_budget[1:])),
+        "over_budget": int(np.count_nonzero(result.over_budget)),
         "fallbacks": int(m.fallbacks),
         "violations": int(m.violations),
         "E": float(m.score.E),

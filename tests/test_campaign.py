@@ -23,7 +23,6 @@ from atlas_mpc.controllers.mpc import MpcController
 from atlas_mpc.metrics import run_metrics
 from atlas_mpc.profiles import Profile
 from atlas_mpc.simulation import simulate
-from atlas_mpc.solvers import SolveResult
 
 FAULTS = ("raise", "nan", "garbage", "shape")
 

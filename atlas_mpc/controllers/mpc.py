@@ -254,6 +254,25 @@ class MpcController:
             "n_constraints": int(self.problem.g.numel()),
         }
 
+    def warm_up(self, state: PlatformState, window: ReferenceWindow) -> SolveResult:
+        """The start-up solve, before the loop: the cold start (up to
+        ``solvers.COLD_SQP_ITERATIONS`` SQP iterations, 15–28 ms) at ``state`` with the
+        first ``window``. Its solution becomes the first step's warm start, so no step
+        after the loop starts is a cold one. The estimator and the reference's
+        perception stay as :meth:`reset` left them (the first step perceives its window
+        afresh), so the loop computes what it would have, one warm iteration on."""
+        pr = self.problem
+        x0 = self.state_vector(state)  # after reset: no estimator update
+        y_ref, w_ref = self.reference.window(window)
+        trust = self._trust(window.known, self.reference.steady_age)
+        p = pr.pack_parameters(x0, y_ref, w_ref, a_start=state.a_G, confidence=trust)
+        res = self._solve(p, pr.initial_guess(x0))
+        self.reference.reset()
+        if res.success and _finite(res) and self._plan_of(res) is not None:
+            self._w, self._lam_g, self._lam_w = res.w, res.lam_g, res.lam_w
+            self._started = True
+        return res
+
     def failed_qps(self) -> list:
         """The last QPs that failed (:class:`atlas_mpc.qp.SavedQp`; ``rti`` only)."""
         backend = getattr(self.solver, "backend", None)

@@ -47,7 +47,7 @@ from atlas_mpc.live.packets import (
     encode_command,
 )
 from atlas_mpc.live.signals import stop_on_signals
-from atlas_mpc.reference import ReferenceSource
+from atlas_mpc.reference import ReferenceSource, make_source
 from atlas_mpc.rotations import quat_to_rotation
 from atlas_mpc.simulation import Plant, RunRecorder, SimulationResult, _collection_between_steps
 
@@ -155,6 +155,17 @@ class LiveLoop:
             flags |= CMD_FALLBACK
         self.platform.send(encode_command(Command(seq, t, cs.tau, cs.accel_G, flags)))
 
+    def _warm_up(self, st: PlatformState, u: np.ndarray) -> None:
+        """The controller's start-up solve (the MPC's cold start) outside the periods'
+        budget: at the start, before the first period, on the neutral reference; on a
+        resume, on this period's reference. The source is left as it was."""
+        warm = getattr(self.controller, "warm_up", None)
+        if warm is None:
+            return
+        probe = make_source("hold")
+        probe.push(0.0, u[0:3], u[3:6])
+        warm(st, probe.window(0.0, np.asarray(self.controller.window_offsets, float)))
+
     # the loop -------------------------------------------------------------------------
     def run(self, duration: float) -> SimulationResult:
         """Cue for ``duration`` seconds of wall time, then wash out to neutral."""
@@ -162,6 +173,7 @@ class LiveLoop:
             st = self._start(time.monotonic() + 5.0)
             self.source.reset()
             self.controller.reset(st)
+            self._warm_up(st, NEUTRAL)
             self._last = None
             # the garbage collector runs after a period's command is out, never inside a
             # step (a collection there is milliseconds of jitter)
@@ -231,6 +243,7 @@ class LiveLoop:
         elif m.returning and not washing:
             m.returning = False
             self.controller.reset(st)
+            self._warm_up(st, u)
             self.log.event(t, "cueing resumes")
         self.source.push(t, u[0:3], u[3:6])  # the source sees every period's sample
         if m.returning:
