@@ -49,19 +49,6 @@ MAX_HORIZON_STEPS = 500
 IPOPT_LINEAR_SOLVERS = ("mumps", "spral", "ma27", "ma57", "ma77", "ma86", "ma97", "pardiso")
 
 
-def _finite_positive(name: str, value: float, *, allow_zero: bool = False) -> float:
-    if isinstance(value, bool | str):  # float(True) and float("1e3") would pass
-        raise ConfigError("must be a number", field=name, value=value)
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ConfigError("must be a number", field=name, value=value) from None
-    if not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
-        need = "non-negative" if allow_zero else "positive"
-        raise ConfigError(f"must be finite and {need}", field=name, value=value)
-    return v
-
-
 def _vector3(name: str, value: Any) -> tuple[float, float, float]:
     try:
         arr = np.asarray(value, dtype=float)

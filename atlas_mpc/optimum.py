@@ -339,14 +339,7 @@ class PlanTracker:
             z, w = lag_augmented(state.p_G, state.v_G, state.a_G, lag)
             e = np.vstack([z - X["p"], w - X["v"]])
             accel = self.plan.accel[j] - (self.K_gantry @ e).ravel()
-        safe = self.safety.check(state, tau, accel)
-        return ControlStep(
-            tau=safe.tau,
-            accel_G=safe.accel_G,
-            step_time_ms=1e3 * (time.perf_counter() - t0),
-            status=f"limited ({safe.reason})" if safe.limited else "ok",
-            limited=safe.limited,
-        )
+        return self.safety.check(state, tau, accel).control_step(t0)
 
 
 def plan_motion(config: Config, plan: Plan, n: int) -> tuple[np.ndarray, np.ndarray]:

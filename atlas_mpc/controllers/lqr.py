@@ -170,11 +170,4 @@ class LqrController:
             p_d, v_d, acc_d = gantry_d
             e = np.vstack([state.p_G - p_d, state.v_G - v_d])  # (2, 3)
             accel = acc_d - (self.K_gantry @ e).ravel()
-        safe = self.safety.check(state, tau, accel)
-        return ControlStep(
-            tau=safe.tau,
-            accel_G=safe.accel_G,
-            step_time_ms=1e3 * (time.perf_counter() - t0),
-            status=f"limited ({safe.reason})" if safe.limited else "ok",
-            limited=safe.limited,
-        )
+        return self.safety.check(state, tau, accel).control_step(t0)

@@ -36,13 +36,14 @@ than stops it in one period), so it stops inside its stroke.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from atlas_mpc import _backend as B
 from atlas_mpc.config import Config
-from atlas_mpc.controllers.base import PlatformState
+from atlas_mpc.controllers.base import ControlStep, PlatformState
 from atlas_mpc.platform import AtlasPlatform
 from atlas_mpc.platform.contact import (
     contact_scale,
@@ -95,6 +96,17 @@ class SafeCommand:
     accel_G: np.ndarray = field(default_factory=lambda: np.zeros(3))
     braked: bool = False
     reason: str = ""
+
+    def control_step(self, t0: float) -> ControlStep:
+        """The controller's step that sends this command, timed from ``t0``
+        (``time.perf_counter``) for a controller without a solver."""
+        return ControlStep(
+            tau=self.tau,
+            accel_G=self.accel_G,
+            step_time_ms=1e3 * (time.perf_counter() - t0),
+            status=f"limited ({self.reason})" if self.limited else "ok",
+            limited=self.limited,
+        )
 
 
 class SafetyCheck:
