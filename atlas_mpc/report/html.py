@@ -16,12 +16,23 @@ from atlas_mpc.metrics import RunMetrics
 from atlas_mpc.report import figures
 from atlas_mpc.simulation import SimulationResult
 
+#: Colours of an embedded figure's palette: line plots need few, and a palette PNG is a
+#: quarter of a full-colour one (the bundled four-profile report: 3.3 MB before).
+PNG_COLOURS = 96
+
 
 def _png(fig: Figure) -> str:
+    """The figure as a PNG data URI, quantised to :data:`PNG_COLOURS` colours."""
+    from PIL import Image
+
     FigureCanvasAgg(fig)
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=90)
-    return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
+    buf.seek(0)
+    img = Image.open(buf).convert("RGB").quantize(PNG_COLOURS, method=Image.Quantize.MEDIANCUT)
+    out = io.BytesIO()
+    img.save(out, format="PNG", optimize=True)
+    return "data:image/png;base64," + base64.b64encode(out.getvalue()).decode("ascii")
 
 
 def _false_cue_table(runs) -> list[str]:
