@@ -86,6 +86,7 @@ class DenseQpResult:
 
 
 _EXITFLAGS = {
+    0: "non-finite solution",
     1: "optimal",
     2: "optimal (soft constraints relaxed)",
     -1: "infeasible",
@@ -141,8 +142,14 @@ class CondensedQp:
         skip = np.zeros(A.shape[0], dtype=bool)
         skip[dyn] = skip[self.init_rows] = True
         self.path_rows = np.nonzero(~skip)[0]
-        # the dense blocks A_k (nx × nx) and B_k (nx × nu) are gathered from A's
-        # nonzeros by fixed index maps: nonzero → flat position in the block arrays
+        self._block_maps(A, dyn)
+        self._row_matrix(A)
+        self._buffers()
+
+    def _block_maps(self, A: sp.csc_matrix, dyn: np.ndarray) -> None:
+        """Index maps that gather the dense blocks ``A_k`` (nx × nx) and ``B_k`` (nx × nu)
+        from the nonzeros of ``A`` (nonzero → flat position in the block arrays)."""
+        pr, N, nx, nu, n_w = self.problem, self.N, self.nx, self.nu, self.n_w
         rows, cols = _coo(A)
         stage_of_col = np.full(n_w, -1)
         local_col = np.full(n_w, -1)
@@ -177,7 +184,11 @@ class CondensedQp:
         ok = (stage_of_col[cols[other]] == k_r[other] + 1) & ~is_u[cols[other]]
         if not np.all(ok):
             raise ValueError("the gap constraints couple more than two stages")
-        # the rows the condensed QP needs, as one sparse matrix S = [J_r; A_c; E_x]:
+
+    def _row_matrix(self, A: sp.csc_matrix) -> None:
+        """The rows the condensed QP needs as one sparse matrix ``S = [J_r; A_c; E_x; E_u]``
+        and their constant bounds."""
+        pr, n_w = self.problem, self.n_w
         # the residual's Jacobian, the path rows with a finite bound and a selection of
         # the states with a finite bound (the bounds are constants of the problem, so
         # which rows exist is fixed). One product S T gives R_c and the constraint
@@ -216,6 +227,10 @@ class CondensedQp:
         self._lo_const = np.concatenate([pr.lbg[path], lbw[sel]])
         self._hi_const = np.concatenate([pr.ubg[path], ubw[sel]])
         self.n_rows = path.size + sel.size
+
+    def _buffers(self) -> None:
+        """The warm start, the watched rows and the preallocated arrays of a solve."""
+        pr, N, nx, nu, n_w = self.problem, self.N, self.nx, self.nu, self.n_w
         #: multipliers of every row (zero where a row was left out), the warm start
         self._dual: np.ndarray | None = None
         #: rows kept from the last solve: its active rows and the rows it had to add
@@ -261,6 +276,29 @@ class CondensedQp:
         the full QP's (module docstring).
         """
         t0 = time.perf_counter()
+        H, q, C, lo, hi = self._condense(jr_nz, r, a_nz, g, w)
+        # least-distance form: with H = UᵀU (Cholesky) and v = U ΔU + U⁻ᵀ q the cost is
+        # ½‖v‖² (+ const) and ΔU = U⁻¹ v − H⁻¹ q; each row becomes a general row of
+        # M = C U⁻¹ with bounds shifted by C H⁻¹ q. LAPACK/BLAS do the factorisation and
+        # the triangular products; DAQP's own setup of an identity Hessian is trivial.
+        U, info_chol = _lapack.dpotrf(H, lower=0, clean=1, overwrite_a=1)
+        if info_chol != 0:
+            return DenseQpResult(np.zeros(self.n_w), False,
+                                 "condensed Hessian not positive definite", 0,
+                                 time.perf_counter() - t0, 0.0)  # fmt: skip
+        Uinv, _ = _lapack.dtrtri(U, lower=0)
+        x_free = Uinv @ (Uinv.T @ q)  # H⁻¹ q; the unconstrained step is −x_free
+        shift = C @ x_free
+        # (np.maximum/np.minimum: the same as np.clip, without its overhead)
+        blower = np.minimum(np.maximum(lo + shift, -_DAQP_INF), _DAQP_INF)
+        bupper = np.minimum(np.maximum(hi + shift, -_DAQP_INF), _DAQP_INF)
+        t_cond = time.perf_counter() - t0
+        return self._screened(Uinv, x_free, C, lo, hi, blower, bupper, t0, t_cond, time_limit_s)
+
+    def _condense(self, jr_nz, r, a_nz, g, w):
+        """The dense QP in the inputs: ``H`` (upper triangle), ``q``, the constraint rows
+        ``C`` and their bounds ``lo``, ``hi``; ``T``, ``t`` (``Δw = T ΔU + t``) are left in
+        their buffers."""
         pr, N, nx, nu = self.problem, self.N, self.nx, self.nu
         Ax = np.zeros(N * nx * nx)
         Ax[self._ax_flat] = a_nz[self._ax_nz]
@@ -294,33 +332,15 @@ class CondensedQp:
         H[self._diag] += self.rho
         q = 2.0 * (Rc.T @ rc)
         gw = np.concatenate([g[self.path_rows], w[self._sel]]) + off[n_r:]
-        lo = self._lo_const - gw
-        hi = self._hi_const - gw
-        # least-distance form: with H = UᵀU (Cholesky) and v = U ΔU + U⁻ᵀ q the cost is
-        # ½‖v‖² (+ const) and ΔU = U⁻¹ v − H⁻¹ q; each row becomes a general row of
-        # M = C U⁻¹ with bounds shifted by C H⁻¹ q. LAPACK/BLAS do the factorisation and
-        # the triangular products; DAQP's own setup of an identity Hessian is trivial.
-        U, info_chol = _lapack.dpotrf(H, lower=0, clean=1, overwrite_a=1)
-        if info_chol != 0:
-            return DenseQpResult(
-                np.zeros(self.n_w),
-                False,
-                "condensed Hessian not positive definite",
-                0,
-                time.perf_counter() - t0,
-                0.0,
-            )
-        Uinv, _ = _lapack.dtrtri(U, lower=0)
-        x_free = Uinv @ (Uinv.T @ q)  # H⁻¹ q; the unconstrained step is −x_free
-        shift = C @ x_free
-        # (np.maximum/np.minimum: the same as np.clip, without its overhead)
-        blower = np.minimum(np.maximum(lo + shift, -_DAQP_INF), _DAQP_INF)
-        bupper = np.minimum(np.maximum(hi + shift, -_DAQP_INF), _DAQP_INF)
+        return H, q, C, self._lo_const - gw, self._hi_const - gw
+
+    def _screened(self, Uinv, x_free, C, lo, hi, blower, bupper, t0, t_cond, time_limit_s):
+        """DAQP on the rows that can matter, re-solved with every row the step violates
+        until none is (module docstring)."""
         # rows the unconstrained step violates (v = 0 outside [blower, bupper]), and
         # those watched since the last solve
         watch = self._watch | (blower > 0.0) | (bupper < 0.0)
         tol = FEASIBILITY_TOL * (1.0 + np.minimum(np.abs(lo), np.abs(hi)))
-        t_cond = time.perf_counter() - t0
         t_qp = 0.0
         dual = np.zeros(self.n_rows) if self._dual is None else self._dual
         added = np.zeros(self.n_rows, dtype=bool)
@@ -352,7 +372,9 @@ class CondensedQp:
             iterations += int(info.get("iterations", 0))
             tc = time.perf_counter()
             t_qp += tc - tb
-            if flag not in (1, 2) or not np.all(np.isfinite(v)):
+            if flag in (1, 2) and not np.all(np.isfinite(v)):
+                flag = 0  # an "optimum" that is not a number is no step
+            if flag not in (1, 2):
                 break
             dual = np.zeros(self.n_rows)
             dual[rows] = info["lam"]
@@ -365,11 +387,15 @@ class CondensedQp:
                 break
             watch |= violated
             added |= violated
+        return self._result(flag, dual, added, dU if flag in (1, 2) else None, rows,
+                            iterations, rounds, t_cond, t_qp)  # fmt: skip
+
+    def _result(self, flag, dual, added, dU, rows, iterations, rounds, t_cond, t_qp):
         success = flag in (1, 2)
         if success:
             self._dual = dual
             self._watch = (dual != 0.0) | added
-            dw = T @ dU + t
+            dw = self._T @ dU + self._t
         else:
             self.reset()
             dw = np.zeros(self.n_w)

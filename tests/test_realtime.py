@@ -176,16 +176,16 @@ def ctrl_state(res):
 
 
 def test_time_budget_uses_shifted_plan_and_counts():
-    """A budget no solve can meet: after the start-up solve (exempt) every step is counted
-    late and its result is not used (the shifted plan is sent)."""
+    """A budget no solve can meet: the start-up solve runs before the loop (exempt), then
+    every step is counted late and its result is not used (the shifted plan is sent)."""
     cfg = dataclasses.replace(
         fast_config(8), solver=SolverParams(name="rti", compile=False, time_budget_ms=1e-6)
     )
     prof = roll_step_profile().resample(cfg.mpc.control_period)
     res = simulate(cfg, prof, MpcController(cfg))
     m = run_metrics(res, cfg)
-    assert m.over_budget == m.n_steps - 1
-    assert m.fallbacks == m.n_steps - 1
+    assert m.over_budget == m.n_steps
+    assert m.fallbacks == m.n_steps
 
 
 @pytest.mark.parametrize(
