@@ -18,7 +18,9 @@ from atlas_mpc.simulation import SimulationResult
 
 #: Colours of an embedded figure's palette: line plots need few, and a palette PNG is a
 #: quarter of a full-colour one (the bundled four-profile report: 3.3 MB before).
-PNG_COLOURS = 96
+PNG_COLOURS = 64
+#: Resolution of an embedded figure [dots per inch].
+PNG_DPI = 75
 
 
 def _png(fig: Figure) -> str:
@@ -27,7 +29,7 @@ def _png(fig: Figure) -> str:
 
     FigureCanvasAgg(fig)
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=90)
+    fig.savefig(buf, format="png", dpi=PNG_DPI)
     buf.seek(0)
     img = Image.open(buf).convert("RGB").quantize(PNG_COLOURS, method=Image.Quantize.MEDIANCUT)
     out = io.BytesIO()
