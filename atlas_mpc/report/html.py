@@ -98,7 +98,7 @@ def build_report(
         "Workspace: peak |p_i| / stroke_i. "
         "Limited: steps whose command was scaled into the limits. The optimum (where "
         "computed) is the whole-profile optimal control problem's commands played through "
-        "the plant (atlas-mpc optimise): the lower bound of E under the model.</p>",
+        "the plant (atlas-mpc optimise): the optimum of the MPC's own objective.</p>",
         "<table><tr><th>profile</th><th>controller</th><th>E</th>"
         + ("<th>E above the optimum</th>" if with_optimum else "")
         + "<th>RMSE f̂ [m/s²]</th>"
