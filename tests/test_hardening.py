@@ -693,7 +693,8 @@ def test_budget_is_the_wall_clock_and_a_misshapen_solution_is_a_fallback(monkeyp
         time.sleep(0.15)
         return dataclasses.replace(r, solve_time_s=1e-4)
 
-    inject_solver_fault(monkeypatch, ctrl, slow_but_reports_fast, calls={3, 4})
+    # solve call 1 is the start-up solve before the loop; calls 4 and 5 are steps 2 and 3
+    inject_solver_fault(monkeypatch, ctrl, slow_but_reports_fast, calls={4, 5})
     result = simulate(cfg, prof, ctrl)
     assert result.fallback[2] and result.fallback[3] and not result.fallback[4]
     assert run_metrics(result, cfg).violations == 0

@@ -279,7 +279,8 @@ class LiveLoop:
                 tick += late * dt
             t = k * dt
             fresh = self._inputs(m, t, now, t0)
-            self._weight(m, t, now, t0 + duration)
+            if k > 0:  # period 0 is the neutral reference itself (the warm-up's, w = 1)
+                self._weight(m, t, now, t0 + duration)
             st = self._measure(m, k, t, now, st)
             u = self._reference(m.w)
             cs, flags = self._decide(m, st, u, t)
