@@ -86,7 +86,7 @@ def test_optimise_command_writes_a_cue_run_that_replays(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "intervals of 0.05 s" in text and "IPOPT" in text
     res, recorded = replay(out)
-    np.testing.assert_allclose(res.omega_B[:, 0], recorded["omega_Bx"], atol=1e-6)
+    np.testing.assert_allclose(res.omega_B[:, 0], recorded["wx"], atol=1e-6)
 
 
 @pytest.mark.parametrize(
