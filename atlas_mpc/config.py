@@ -252,11 +252,11 @@ def section_from_table(
     for key, value in table.items():
         if key in degree_keys:
             target, is_seq = degree_keys[key]
-            value_deg = _degrees_to_radians(value, f"{section}.{key}")
-            if is_seq != isinstance(value_deg, tuple):
+            radians = _degrees_to_radians(value, f"{section}.{key}")
+            if is_seq != isinstance(radians, tuple):
                 need = "a list of numbers of degrees" if is_seq else "a number of degrees"
                 raise ConfigError(f"must be {need}", field=f"{section}.{key}", value=value)
-            kwargs[target] = list(value_deg) if is_seq else value_deg
+            kwargs[target] = list(radians) if is_seq else radians
         elif key in names and key not in radian_fields:
             kwargs[key] = value
         else:

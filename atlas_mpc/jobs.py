@@ -638,10 +638,7 @@ def fit_predictor(
     dt, m = config.mpc.control_period, config.mpc
     table = P.cross_validate(classes, dt, decay_time=m.preview_decay_time,
                              trend_time=m.predict_time, tau=m.preview_confidence_time)  # fmt: skip
-    linear = [k for k in next(iter(table.values())) if k.startswith("linear")]
-    best_linear = min(linear, key=lambda k: np.mean([row[k] for row in table.values()]))
-    ridge = float(best_linear.split("ridge ")[1].rstrip(")"))
-    model = P.fit([p for _, p in named], dt, ridge, tuple(n for n, _ in named))
+    model = P.fit([p for _, p in named], dt, P.best_ridge(table), tuple(n for n, _ in named))
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.stem}.tmp.npz")
     model.save(tmp)

@@ -42,7 +42,7 @@ from atlas_mpc.config import Config
 from atlas_mpc.controllers.base import ControlStep, PlatformState
 from atlas_mpc.controllers.lqr import attitude_feedback, gantry_gain, lqr_gain
 from atlas_mpc.controllers.safety import SafetyCheck
-from atlas_mpc.ocp import MpcProblem, build_problem, build_stage_model, rest_state
+from atlas_mpc.ocp import MpcProblem, StageModel, build_problem, build_stage_model, rest_state
 from atlas_mpc.platform import AtlasPlatform
 from atlas_mpc.platform.gantry import lag_augmented
 from atlas_mpc.profiles import Profile
@@ -112,15 +112,12 @@ def _window_config(config: Config, intervals: int, g: int) -> Config:
     return config.replace("mpc.horizon_steps", intervals, "mpc.control_period", h, "mpc.dt", h)
 
 
-def perceived_reference(config: Config, profile: Profile, g: int, M: int):
+def perceived_reference(stage: StageModel, profile: Profile, g: int, M: int):
     """``(ŷ_ref (M+1, 6), ω_ref (M+1, 3))`` at the grid's nodes: the reference's
-    vestibular response on the control grid sampled every ``g`` periods, held past the
-    end."""
-    stage = build_stage_model(config)
-    vest = stage.vestibular
+    vestibular response on the control grid (``stage``: the control period's model)
+    sampled every ``g`` periods, held past the end."""
     u = np.column_stack([profile.f_ref, profile.omega_ref])
-    X = vest.states(u, vest.steady_state(u[0]))[: u.shape[0]]
-    Y = X @ vest.C.T + u @ vest.D.T
+    Y = stage.vestibular.simulate(u)
     k = np.minimum(g * np.arange(M + 1), u.shape[0] - 1)
     return Y[k], u[k, 3:6]
 
@@ -135,14 +132,15 @@ def interval_means(values: np.ndarray, g: int, M: int) -> np.ndarray:
     return out
 
 
-def warm_states(config: Config, run: SimulationResult, g: int, n_nodes: int) -> np.ndarray:
+def warm_states(
+    config: Config, stage: StageModel, run: SimulationResult, g: int, n_nodes: int
+) -> np.ndarray:
     """The closed-loop run's states at the grid's nodes (n_nodes, nx), in the OCP's
     layout and physical units (the last repeated past its end): attitude, body rates,
     the lag-augmented gantry states (docs/design.md §8), the vestibular state of the
     platform's motion (eq 28–33 on the run's head specific force and body rates) and
     the previous commands. Multiple shooting starts from these as they are; the gaps
     between them are IPOPT's to close."""
-    stage = build_stage_model(config)
     L, vest = stage.layouts, stage.vestibular
     u_v = np.column_stack([run.f_B, run.omega_B])
     x_v = vest.states(u_v, vest.steady_state(u_v[0]))[: u_v.shape[0]]
@@ -242,12 +240,13 @@ def optimal_plan(
     solver = NlpSolver(problem, params)
     build_time = time.perf_counter() - t0
     n_win = 1 if n_w == M else math.ceil((M - n_w) / keep) + 1
-    y_all, w_all = perceived_reference(config, profile, g, M + n_w)
-    x_all = warm_states(config, warm, g, M + n_w + 1)
+    stage = build_stage_model(config)  # the control period's
+    y_all, w_all = perceived_reference(stage, profile, g, M + n_w)
+    x_all = warm_states(config, stage, warm, g, M + n_w + 1)
     tau_all = interval_means(warm.tau_cmd, g, M + n_w)
     acc_all = interval_means(warm.gantry_a_cmd, g, M + n_w)
     X = np.empty((M + 1, problem.layouts.nx))
-    X[0] = rest_state(build_stage_model(config))
+    X[0] = rest_state(stage)
     T, A = np.empty((M, 3)), np.empty((M, 3))
     windows = []
     for i in range(n_win):
@@ -279,13 +278,11 @@ def optimal_plan(
     )
 
 
-def nominal_trajectory(config: Config, plan: Plan) -> np.ndarray:
+def nominal_trajectory(stage: StageModel, plan: Plan) -> np.ndarray:
     """The plan's states on the control grid (M g + 1, nx): from each node, the
-    control-period stage model under that interval's held input (the nodes themselves
-    are the plan's)."""
-    dt = config.mpc.control_period
-    g = round(plan.grid_period / dt)
-    stage = build_stage_model(config)
+    control-period stage model ``stage`` under that interval's held input (the nodes
+    themselves are the plan's)."""
+    g = round(plan.grid_period / stage.dt)
     L = stage.layouts
     M = plan.tau.shape[0]
     out = np.empty((M * g + 1, L.nx))
@@ -308,13 +305,15 @@ class PlanTracker:
 
     name = "optimum"
 
-    def __init__(self, config: Config, plan: Plan) -> None:
+    def __init__(self, config: Config, plan: Plan, nominal: np.ndarray | None = None) -> None:
         self.config = config
         self.plan = plan
         self._dt = config.mpc.control_period
         self._g = round(plan.grid_period / self._dt)
-        self._nominal = nominal_trajectory(config, plan)
-        self._L = build_stage_model(config).layouts
+        stage = build_stage_model(config)
+        #: the plan on the control grid (:func:`nominal_trajectory`; computed if not given)
+        self._nominal = nominal_trajectory(stage, plan) if nominal is None else nominal
+        self._L = stage.layouts
         self.K, _ = lqr_gain(config)
         self.K_gantry = gantry_gain(config) if config.gantry.enabled else None
         self._T = AtlasPlatform(config.platform, config.mpc.kinematics).torque_map
@@ -342,14 +341,14 @@ class PlanTracker:
         return self.safety.check(state, tau, accel).control_step(t0)
 
 
-def plan_motion(config: Config, plan: Plan, n: int) -> tuple[np.ndarray, np.ndarray]:
+def plan_motion(
+    stage: StageModel, plan: Plan, nom: np.ndarray, n: int
+) -> tuple[np.ndarray, np.ndarray]:
     """The plan's own head specific force [m/s², B] and body rates [rad/s] on the control
-    grid (n, 3) each: the vestibular input of its nominal trajectory (eq 28 of
-    docs/design.md §5)."""
-    stage = build_stage_model(config)
+    grid (n, 3) each: the vestibular input of its nominal trajectory ``nom``
+    (:func:`nominal_trajectory`; eq 28 of docs/design.md §5)."""
     L = stage.layouts
-    nom = nominal_trajectory(config, plan)
-    g = round(plan.grid_period / config.mpc.control_period)
+    g = round(plan.grid_period / stage.dt)
     j = np.minimum(np.arange(n) // g, plan.tau.shape[0] - 1)
     k = np.minimum(np.arange(n), nom.shape[0] - 1)
     C = np.zeros((n, L.c.size))
@@ -369,23 +368,23 @@ def _score(run: SimulationResult, config: Config, profile: Profile) -> float:
     )  # fmt: skip
 
 
-def _playbacks(config: Config, profile: Profile, plan: Plan, progress) -> dict:
+def _playbacks(config: Config, profile: Profile, plan: Plan, nominal, motion, progress) -> dict:
     """The plan played through the plant two ways: ``lqr`` (:class:`PlanTracker`: the
     plan's commands with the LQR correction) and ``mpc`` (the MPC with oracle preview
     whose reference is the plan's own motion, :func:`plan_motion`: it re-plans every
-    period, so it recovers where saturation drives the plant off the plan). Each
-    ``(result, E against the vehicle's reference)``."""
+    period, so it recovers where saturation drives the plant off the plan), from the
+    plan's ``nominal`` trajectory and its ``motion`` ``(f, ω)``. Each ``(result, E
+    against the vehicle's reference)``."""
     from atlas_mpc.controllers.mpc import MpcController
     from atlas_mpc.profiles import Profile as _Profile
     from atlas_mpc.reference import source_for
     from atlas_mpc.simulation import simulate
 
     oracle = config.replace("mpc.preview", "oracle")
-    lqr = simulate(config, profile, PlanTracker(config, plan),
+    lqr = simulate(config, profile, PlanTracker(config, plan, nominal),
                    source=source_for(oracle, profile), progress=progress)  # fmt: skip
-    f, w = plan_motion(config, plan, profile.t.size)
-    motion = _Profile(t=profile.t, f_ref=f, omega_ref=w, path=profile.path)
-    mpc = simulate(oracle, motion, MpcController(oracle), source=source_for(oracle, motion))
+    ref = _Profile(t=profile.t, f_ref=motion[0], omega_ref=motion[1], path=profile.path)
+    mpc = simulate(oracle, ref, MpcController(oracle), source=source_for(oracle, ref))
     mpc = dataclasses.replace(mpc, f_ref=profile.f_ref, omega_ref=profile.omega_ref,
                               controller="optimum")  # fmt: skip
     return {name: (r, _score(r, config, profile)) for name, r in (("lqr", lqr), ("mpc", mpc))}
@@ -413,9 +412,11 @@ def optimum_run(
     warm_time = time.perf_counter() - t0
     margin = config.mpc.constraint_margin + config.optimum.tracking_margin
     plan = optimal_plan(config.replace("mpc.constraint_margin", margin), profile, warm)
-    f, w = plan_motion(config, plan, profile.t.size)
+    stage = build_stage_model(config)
+    nominal = nominal_trajectory(stage, plan)
+    f, w = plan_motion(stage, plan, nominal, profile.t.size)
     plan_E = _score(dataclasses.replace(warm, f_B=f, omega_B=w), config, profile)
-    runs = _playbacks(config, profile, plan, progress)
+    runs = _playbacks(config, profile, plan, nominal, (f, w), progress)
     chosen = min(runs, key=lambda k: runs[k][1])
     result = runs[chosen][0]
     warm_start = {"controller": "mpc", "preview": "oracle", "E": _score(warm, config, profile),

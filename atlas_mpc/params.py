@@ -149,10 +149,7 @@ def validate(obj: Any, table: str) -> None:
             and isinstance(v, int | float)
             and not isinstance(v, bool)
         ):
-            try:  # checked in degrees, as given
-                _check(key, math.degrees(v), dataclasses.replace(s, unit="deg"))
-            except ConfigError as exc:
-                raise ConfigError(exc.message, field=key, value=math.degrees(v)) from None
+            _check(key, math.degrees(v), s)  # checked in degrees, as given
             object.__setattr__(obj, f.name, float(v))
             continue
         object.__setattr__(obj, f.name, _check(key, v, s))

@@ -228,7 +228,20 @@ def profile_classes(names_and_profiles) -> dict[str, list]:
     return out
 
 
+def best_ridge(table: dict[str, dict[str, float]]) -> float:
+    """The ridge of the linear candidate with the lowest error averaged over the
+    held-out classes of a :func:`cross_validate` table."""
+    linear = {k: v for k, v in _mean_errors(table).items() if k.startswith("linear (ridge ")}
+    best = min(linear, key=linear.get)
+    return float(best.removeprefix("linear (ridge ").removesuffix(")"))
+
+
+def _mean_errors(table: dict[str, dict[str, float]]) -> dict[str, float]:
+    names = next(iter(table.values())).keys()
+    return {k: float(np.mean([row[k] for row in table.values()])) for k in names}
+
+
 def select(table: dict[str, dict[str, float]]) -> str:
     """The candidate with the lowest error averaged over the held-out classes."""
-    names = next(iter(table.values())).keys()
-    return min(names, key=lambda k: np.mean([row[k] for row in table.values()]))
+    mean = _mean_errors(table)
+    return min(mean, key=mean.get)

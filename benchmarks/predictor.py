@@ -17,8 +17,6 @@ import tempfile
 import warnings
 from pathlib import Path
 
-import numpy as np
-
 from atlas_mpc import predictor as P
 from atlas_mpc.config import Config
 from atlas_mpc.jobs import closed_loop, load_reference
@@ -33,12 +31,7 @@ def held_out_models(config: Config, named, tmp: Path) -> dict[str, Path]:
     out = {}
     for held in classes:
         train = {c: ps for c, ps in classes.items() if c != held}
-        table = P.cross_validate(train, dt) if len(train) >= 2 else None
-        ridge = 10.0
-        if table:
-            linear = [k for k in next(iter(table.values())) if k.startswith("linear")]
-            best = min(linear, key=lambda k: np.mean([r[k] for r in table.values()]))
-            ridge = float(best.split("ridge ")[1].rstrip(")"))
+        ridge = P.best_ridge(P.cross_validate(train, dt)) if len(train) >= 2 else 10.0
         model = P.fit([p for ps in train.values() for p in ps], dt, ridge)
         out[held] = model.save(tmp / f"without_{held}.npz")
     return out

@@ -262,10 +262,7 @@ class MpcController:
         perception stay as :meth:`reset` left them (the first step perceives its window
         afresh), so the loop computes what it would have, one warm iteration on."""
         pr = self.problem
-        x0 = self.state_vector(state)  # after reset: no estimator update
-        y_ref, w_ref = self.reference.window(window)
-        trust = self._trust(window.known, self.reference.steady_age)
-        p = pr.pack_parameters(x0, y_ref, w_ref, a_start=state.a_G, confidence=trust)
+        x0, p = self._parameters(state, window)  # after reset: no estimator update
         res = self._solve(p, pr.initial_guess(x0))
         self.reference.reset()
         if res.success and _finite(res) and self._plan_of(res) is not None:
@@ -303,16 +300,24 @@ class MpcController:
             parts.update(p=z, v=w, a_prev=self._a_cmd_prev)
         return L.x.pack(parts)
 
+    def _parameters(
+        self, state: PlatformState, window: ReferenceWindow
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The NLP's initial state and parameter vector for this step: the estimator
+        advanced, the window perceived, its trust and the measured gantry acceleration."""
+        x0 = self.state_vector(state)
+        y_ref, w_ref = self.reference.window(window)
+        trust = self._trust(window.known, self.reference.steady_age)
+        p = self.problem.pack_parameters(x0, y_ref, w_ref, a_start=state.a_G, confidence=trust)
+        return x0, p
+
     def step(self, state: PlatformState, window: ReferenceWindow) -> ControlStep:
         """The command for the period starting now, from the measured ``state`` and the
         reference ``window`` (asked at :attr:`window_offsets`)."""
         t0 = time.perf_counter()
         pr = self.problem
         L = pr.layouts
-        x0 = self.state_vector(state)
-        y_ref, w_ref = self.reference.window(window)
-        trust = self._trust(window.known, self.reference.steady_age)
-        p = pr.pack_parameters(x0, y_ref, w_ref, a_start=state.a_G, confidence=trust)
+        x0, p = self._parameters(state, window)
         start_up = self._w is None and not self._started
         if self._w is None:
             w0 = pr.initial_guess(x0)
