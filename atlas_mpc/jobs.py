@@ -210,29 +210,6 @@ def replay(run_dir: str | Path) -> tuple[SimulationResult, dict]:
     return replay_commands(cfg, profile, files.commands[:, 1:]), files.trajectory
 
 
-def is_comparison_dir(d: Path) -> bool:
-    """``d`` holds an earlier ``compare`` output and nothing else: ``metrics.json``,
-    ``report.html`` and ``<profile>/<controller>/`` run directories."""
-    from atlas_mpc.runs import is_run_dir
-
-    try:
-        entries = list(d.iterdir())
-    except OSError:
-        return False
-    names = {e.name for e in entries}
-    if "metrics.json" not in names:
-        return False
-    for e in entries:
-        if e.name in ("metrics.json", "report.html"):
-            continue
-        if not e.is_dir() or e.is_symlink():
-            return False
-        subs = list(e.iterdir())
-        if not subs or not all(s.is_dir() and is_run_dir(s) for s in subs):
-            return False
-    return True
-
-
 def _cue_task(task: tuple):
     """Task: one controller on one profile; its run directory's files and
     ``(result, metrics, wall time [s])``."""
@@ -323,7 +300,7 @@ def compare(
         raise AtlasMpcError("compare needs at least one profile")
     check_controllers(controllers)
     stems = _inputs(profiles, lambda p: load_reference(p, frame, config, sanity=sanity))
-    check_output_dir(out_dir, force=force, is_previous=is_comparison_dir, kind="comparison")
+    check_output_dir(out_dir, force=force, kind="comparison")
     sig = _signature("compare", config, stems, controllers=list(controllers), frame=frame,
                      sanity=sanity)  # fmt: skip
     store = ResumeStore(out_dir, sig)
@@ -337,7 +314,7 @@ def compare(
         raise AtlasMpcError(f"compare: {len(failed)} run(s) failed, first {k}: {failed[k]} "
                             f"(the finished runs are kept in {store.dir})")  # fmt: skip
     results: dict[str, dict] = {}
-    with staged_dir(out_dir, force=force, is_previous=is_comparison_dir, kind="comparison") as tmp:
+    with staged_dir(out_dir, force=force, kind="comparison") as tmp:
         for key in tasks:
             stem, c = key.split("/")
             write_files(tmp / stem / c, done[key].files)
@@ -357,20 +334,6 @@ BATCH_COLUMNS = (
     "peak_workspace_utilisation", "peak_gantry_velocity_utilisation", "fallbacks",
     "wall_time_s", "error",
 )  # fmt: skip
-
-
-def is_batch_dir(d: Path) -> bool:
-    """``d`` holds an earlier ``batch`` output and nothing else."""
-    from atlas_mpc.runs import is_run_dir
-
-    try:
-        entries = list(d.iterdir())
-    except OSError:
-        return False
-    if "summary.csv" not in {e.name for e in entries}:
-        return False
-    return all(e.name == "summary.csv" or (e.is_dir() and not e.is_symlink() and is_run_dir(e))
-               for e in entries)  # fmt: skip
 
 
 def _summary_row(stem: str, res) -> list:
@@ -415,13 +378,13 @@ def batch(
     config = config or Config()
     check_controllers([controller])
     stems = _inputs(_expand(profiles))  # read by each task: a bad one is a recorded failure
-    check_output_dir(out_dir, force=force, is_previous=is_batch_dir, kind="batch")
+    check_output_dir(out_dir, force=force, kind="batch")
     store = ResumeStore(out_dir, _signature("batch", config, stems, controller=controller,
                                             frame=frame, sanity=sanity))  # fmt: skip
     tasks = {stem: (p, frame, config, controller, sanity) for stem, p in stems.items()}
     with executor(workers, scheduler, dask) as ex:
         done = run_tasks(_cue_task, tasks, ex, store, progress)
-    with staged_dir(out_dir, force=force, is_previous=is_batch_dir, kind="batch") as tmp:
+    with staged_dir(out_dir, force=force, kind="batch") as tmp:
         buf = io.StringIO()
         w = csv.writer(buf)
         w.writerow(BATCH_COLUMNS)
@@ -481,15 +444,6 @@ def _omct_task(task: tuple):
         lambda d: omct_point(cfg, controller, row, omega, d if keep else None, amplitude)
     )
     return TaskOutput(value=value, files=files)
-
-
-def is_omct_dir(d: Path) -> bool:
-    """``d`` holds an earlier ``omct`` output and nothing else."""
-    from atlas_mpc.omct import ROW_GROUPS
-    from atlas_mpc.outputs import holds_only
-
-    allowed = {"omct.csv", "omct.json", "report.html", "runs"}
-    return holds_only(d, "omct.json", allowed | {f"omct_{g}.png" for g in ROW_GROUPS})
 
 
 def _judged(p, boundaries):
@@ -566,7 +520,7 @@ def omct(
     cfg = dataclasses.replace(config, mpc=dataclasses.replace(config.mpc, preview=settings.preview))
     for w in settings.frequencies:  # a too-fast frequency is refused before any work
         omct_profile(settings.rows[0], w, cfg.mpc.control_period)
-    check_output_dir(out_dir, force=force, is_previous=is_omct_dir, kind="OMCT result")
+    check_output_dir(out_dir, force=force, kind="OMCT result")
     points = [(c, r, float(w)) for c in settings.controllers for r in settings.rows
               for w in settings.frequencies]  # fmt: skip
     # the slowest points (lowest frequencies, the MPC) first, for a steady pool
@@ -588,7 +542,7 @@ def omct(
     key_order = [f"{c}/{r}/{w:.4g}" for c in settings.controllers for r in settings.rows
                  for w in settings.frequencies]  # fmt: skip
     pts = [_judged(done[k].value, settings.boundaries) for k in key_order]
-    with staged_dir(out_dir, force=force, is_previous=is_omct_dir, kind="OMCT result") as tmp:
+    with staged_dir(out_dir, force=force, kind="OMCT result") as tmp:
         if settings.keep_runs:
             for k in key_order:
                 write_files(tmp / "runs" / k, done[k].files)

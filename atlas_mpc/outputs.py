@@ -2,22 +2,30 @@
 clobbering a user's files.
 
 Every directory the project writes (a run, a ``compare`` report) is assembled in a
-hidden sibling, ``.<name>.tmp-<pid>-<random>``, and renamed into place only when it is
-complete. The rules, applied by :func:`check_output_dir` before any work starts and
-again at publication:
+hidden sibling, ``.<name>.atlas-tmp-<pid>-<token>``, and renamed into place only when
+it is complete. Each output carries a manifest (``manifest.json``: its kind and every
+file and directory it wrote, with its type). The rules, applied by
+:func:`check_output_dir` before any work starts and again at publication:
 
 * a missing directory is created (its parents too);
 * an empty directory is filled;
-* a directory that holds an earlier output of the same kind and nothing else is
-  replaced only when the caller asks for it (``force=True``, ``--force``);
-* anything else (a file, a directory holding other files, a path under a file, an
-  unwritable location, an over-long name) is refused with an :class:`OutputError`
-  that names the path; nothing is deleted, moved or overwritten.
+* a directory that holds an earlier output of the same kind, in which every entry is
+  one its own manifest lists with the type it lists, is replaced only when the caller
+  asks for it (``force=True``, ``--force``);
+* anything else (a file, a directory holding a file the user put there, a directory
+  where the output wrote a file, an output without a manifest, a path under a file,
+  an unwritable location, an over-long name) is refused with an
+  :class:`OutputError` that names the path and the entry; nothing is deleted, moved
+  or overwritten.
 
-A run killed while it publishes (SIGKILL, power loss) can leave a hidden temporary or
-the previous output moved aside; the next write to the same place removes such
-leftovers of dead processes and, if the previous output was moved aside and never
-replaced, puts it back.
+Every publication is recorded first in a journal beside the output,
+``.<name>.atlas-publish-<pid>-<token>.json``, which names its staging directory and,
+while the earlier output is moved aside, that directory. A run killed while it
+publishes (SIGKILL, power loss) leaves its journal; the next write to the same place
+reads the journals of dead processes, removes the staging directories they name and
+puts back an earlier output that was moved aside and never replaced. A directory is
+touched only when a journal names it, so a user's directory whose name looks like a
+staging name is never removed or moved.
 
 JSON files are strict (RFC 8259): non-finite numbers are written as ``null``
 (:func:`dumps_json`).
@@ -30,8 +38,9 @@ import json
 import math
 import os
 import re
+import secrets
 import shutil
-import tempfile
+import stat
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -42,8 +51,12 @@ import numpy as np
 from atlas_mpc.errors import OutputError
 
 #: Characters the staging names add to an output directory's name.
-_STAGING_OVERHEAD = 40
-_STALE = re.compile(r"^\.(?P<name>.+)\.(?P<kind>tmp|old)-(?P<pid>\d+)(?:-.*)?$")
+_STAGING_OVERHEAD = 60
+#: The manifest every output written through :func:`staged_dir` carries.
+MANIFEST = "manifest.json"
+_MANIFEST_FORMAT = "atlas_mpc output manifest"
+_JOURNAL_FORMAT = "atlas_mpc publish journal"
+_JOURNAL = re.compile(r"^\.(?P<name>.+)\.atlas-publish-(?P<pid>\d+)-(?P<token>[0-9a-f]+)\.json$")
 
 #: Decides whether an existing, non-empty directory is an earlier output of this kind.
 IsPrevious = Callable[[Path], bool]
@@ -75,22 +88,74 @@ def describe_contents(d: Path, limit: int = 4) -> str:
     return shown + (f" and {len(names) - limit} more" if len(names) > limit else "")
 
 
-def holds_only(d: Path, marker: str, allowed: set[str] | frozenset[str]) -> bool:
-    """``d`` contains ``marker`` and no entry outside ``allowed`` (an earlier output of a
-    kind whose files are known)."""
+def _entries(root: Path) -> Iterator[tuple[str, str]]:
+    """Every entry under ``root`` (symbolic links not followed) as (relative POSIX path,
+    type), type one of ``file``, ``dir``, ``link``, ``other``; raises OSError on an
+    unreadable directory."""
+
+    def fail(exc: OSError) -> None:
+        raise exc
+
+    for dirpath, dirnames, filenames in os.walk(root, onerror=fail):
+        base = Path(dirpath)
+        for n in [*dirnames, *filenames]:
+            st = os.lstat(base / n)
+            kind = (
+                "link" if stat.S_ISLNK(st.st_mode)
+                else "dir" if stat.S_ISDIR(st.st_mode)
+                else "file" if stat.S_ISREG(st.st_mode)
+                else "other"
+            )  # fmt: skip
+            yield (base / n).relative_to(root).as_posix(), kind
+
+
+def write_manifest(root: Path, kind: str) -> None:
+    """List every file and directory under ``root`` in ``root/manifest.json``."""
+    from atlas_mpc import __version__
+
+    entries = dict(sorted(e for e in _entries(root) if e[0] != MANIFEST))
+    record = {"format": _MANIFEST_FORMAT, "kind": kind, "version": __version__,
+              "entries": entries}  # fmt: skip
+    (root / MANIFEST).write_text(dumps_json(record), encoding="utf-8")
+
+
+def manifest_problem(d: Path, kind: str) -> str | None:
+    """None when ``d`` holds an earlier output of ``kind`` in which every entry is one
+    its own manifest lists, with the listed type; otherwise what is wrong, for a
+    message (the first entry the manifest does not account for)."""
+    record: Any = None
+    if not (d / MANIFEST).is_symlink():
+        try:
+            record = json.loads((d / MANIFEST).read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            record = None
+    ok = (isinstance(record, dict) and record.get("format") == _MANIFEST_FORMAT
+          and isinstance(record.get("entries"), dict))  # fmt: skip
+    if not ok:
+        return (f"is not empty and holds no earlier {kind} of atlas_mpc's (no readable "
+                f"{MANIFEST}; it holds {describe_contents(d)})")  # fmt: skip
+    if record.get("kind") != kind:
+        return f"holds an earlier {record.get('kind')}, not a {kind}"
+    listed = record["entries"]
     try:
-        names = set(os.listdir(d))
-    except OSError:
-        return False
-    return marker in names and names <= set(allowed)
+        for rel, actual in _entries(d):
+            want = listed.get(rel, "file" if rel == MANIFEST else None)
+            if want is None:
+                return (f"holds {rel}, which the earlier {kind}'s manifest does not list "
+                        "(it was not written by atlas_mpc, so it is left alone)")  # fmt: skip
+            if want != actual:
+                return f"holds {rel} as a {actual}, where the earlier {kind} wrote a {want}"
+    except OSError as exc:
+        return f"cannot read all of it ({exc.filename}: {exc.strerror})"
+    return None
 
 
 def check_output_dir(
     path: str | os.PathLike[str] | None,
     *,
     force: bool = False,
-    is_previous: IsPrevious,
     kind: str = "run",
+    is_previous: IsPrevious | None = None,
 ) -> Path:
     """Validate an output directory before any work is done; returns it as a Path.
 
@@ -100,11 +165,14 @@ def check_output_dir(
         The directory the caller wants to write.
     force
         Replace an earlier output of the same kind found there.
-    is_previous
-        Whether a non-empty existing directory is an earlier output of this kind
-        (and holds nothing else).
     kind
-        What is written (``"run"``, ``"comparison"``), for messages.
+        What is written (``"run"``, ``"comparison"``): the kind an earlier output's
+        manifest must name, and the word used in messages.
+    is_previous
+        For outputs not written through :func:`staged_dir` (a tuning study, which is
+        appended to): whether a non-empty directory is an earlier output of this
+        kind. Without it the earlier output's manifest decides
+        (:func:`manifest_problem`).
 
     Raises
     ------
@@ -144,11 +212,16 @@ def check_output_dir(
         except OSError as exc:
             raise OutputError(f"cannot read the directory: {exc.strerror}", path=str(p)) from None
         if not empty:
-            if not is_previous(p):
+            if is_previous is None:
+                problem = manifest_problem(p, kind)
+            elif not is_previous(p):
+                problem = (f"is not empty and does not hold an earlier {kind} only (it "
+                           f"holds {describe_contents(p)})")  # fmt: skip
+            else:
+                problem = None
+            if problem is not None:
                 raise OutputError(
-                    f"is not empty and does not hold an earlier {kind} only (it holds "
-                    f"{describe_contents(p)}); nothing is written there: choose another "
-                    "directory",
+                    f"{problem}; nothing is written there: choose another directory",
                     path=str(p),
                 )
             if not force:
@@ -182,26 +255,57 @@ def _refuse_unreplaceable(p: Path) -> None:
         )
 
 
+def _read_journal(path: Path) -> dict[str, Any] | None:
+    try:
+        record = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    return record if isinstance(record, dict) and record.get("format") == _JOURNAL_FORMAT else None
+
+
+def _write_journal(path: Path, staging: str, moved_aside: str | None) -> None:
+    """Record a publication before it touches anything (one small write, then fsync)."""
+    record = {"format": _JOURNAL_FORMAT, "staging": staging, "moved_aside": moved_aside}
+    with open(path, "w", encoding="utf-8") as fh:
+        fh.write(dumps_json(record))
+        fh.flush()
+        os.fsync(fh.fileno())
+
+
 def clean_stale(parent: Path, name: str) -> None:
-    """Remove the staging leftovers of dead processes for output ``parent/name``; put
-    back an earlier output that a killed publication had moved aside."""
+    """Finish the publications of dead processes into ``parent/name``, from their
+    journals: remove the staging directory a journal names; put back an earlier output
+    it moved aside when nothing replaced it (or remove it when the new output was
+    published). Nothing a journal does not name is touched."""
     try:
         entries = os.listdir(parent)
     except OSError:
         return
     for entry in entries:
-        m = _STALE.match(entry)
+        m = _JOURNAL.match(entry)
         if not m or m["name"] != name or _pid_alive(int(m["pid"])):
             continue
-        leftover = parent / entry
-        if m["kind"] == "old" and not os.path.lexists(parent / name):
+        record = _read_journal(parent / entry)
+        if record is None:
+            continue
+        stem = f".{name}.atlas-%s-{m['pid']}-{m['token']}"
+        staging, aside = parent / (stem % "tmp"), parent / (stem % "old")
+        published = not os.path.lexists(staging)
+        if record.get("staging") == staging.name and not published:
+            shutil.rmtree(staging, ignore_errors=True)
+        if record.get("moved_aside") == aside.name and os.path.isdir(aside):
+            dest = parent / name
             try:
-                os.replace(leftover, parent / name)
-                continue
+                if not os.path.lexists(dest):
+                    os.replace(aside, dest)
+                elif published:
+                    shutil.rmtree(aside)
             except OSError:
-                pass
-        if m["kind"] == "tmp":
-            shutil.rmtree(leftover, ignore_errors=True)
+                continue
+        try:
+            os.unlink(parent / entry)
+        except OSError:
+            pass
 
 
 def _pid_alive(pid: int) -> bool:
@@ -218,9 +322,14 @@ def _pid_alive(pid: int) -> bool:
 
 @contextmanager
 def staged_dir(
-    dest: str | os.PathLike[str], *, force: bool, is_previous: IsPrevious, kind: str = "run"
+    dest: str | os.PathLike[str],
+    *,
+    force: bool,
+    kind: str = "run",
+    is_previous: IsPrevious | None = None,
 ) -> Iterator[Path]:
-    """Yield a fresh hidden directory beside ``dest``; publish it as ``dest`` on exit.
+    """Yield a fresh hidden directory beside ``dest``; publish it as ``dest`` on exit,
+    with its manifest (:func:`write_manifest`).
 
     On any exception (interruption included) the staging directory is removed and
     ``dest`` is left exactly as it was.
@@ -232,33 +341,43 @@ def staged_dir(
     except OSError as exc:
         raise OutputError(f"cannot create {parent}: {exc.strerror}", path=str(dest)) from None
     clean_stale(parent, dest.name)
+    stem = f".{dest.name}.atlas-%s-{os.getpid()}-{secrets.token_hex(6)}"
+    journal, tmp = parent / (stem % "publish" + ".json"), parent / (stem % "tmp")
     try:
-        tmp = Path(tempfile.mkdtemp(dir=parent, prefix=f".{dest.name}.tmp-{os.getpid()}-"))
+        _write_journal(journal, tmp.name, None)
+        tmp.mkdir(mode=0o700)
     except OSError as exc:
+        journal.unlink(missing_ok=True)
         raise OutputError(f"cannot write in {parent}: {exc.strerror}", path=str(dest)) from None
     try:
         try:
             yield tmp
-            _publish(tmp, dest, force=force, is_previous=is_previous, kind=kind)
+            write_manifest(tmp, kind)
+            _publish(tmp, dest, journal, parent / (stem % "old"), force=force,
+                     is_previous=is_previous, kind=kind)  # fmt: skip
         except OSError as exc:
             raise OutputError(f"writing failed: {exc.strerror or exc}", path=str(dest)) from None
     finally:
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)
+        journal.unlink(missing_ok=True)
 
 
-def _publish(tmp: Path, dest: Path, *, force: bool, is_previous: IsPrevious, kind: str) -> None:
+def _publish(
+    tmp: Path, dest: Path, journal: Path, aside: Path, *, force: bool,
+    is_previous: IsPrevious | None, kind: str,
+) -> None:  # fmt: skip
     _chmod_tree(tmp)
     check_output_dir(dest, force=force, is_previous=is_previous, kind=kind)  # re-check
     if dest.is_dir() and any(os.scandir(dest)):
-        old = dest.with_name(f".{dest.name}.old-{os.getpid()}")
-        os.replace(dest, old)
+        _write_journal(journal, tmp.name, aside.name)
+        os.replace(dest, aside)
         try:
             os.replace(tmp, dest)
         except BaseException:
-            os.replace(old, dest)
+            os.replace(aside, dest)
             raise
-        shutil.rmtree(old, ignore_errors=True)
+        shutil.rmtree(aside, ignore_errors=True)
         return
     try:
         os.replace(tmp, dest)  # onto a missing or empty directory

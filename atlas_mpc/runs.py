@@ -22,7 +22,7 @@ from atlas_mpc import __version__
 from atlas_mpc.config import Config
 from atlas_mpc.errors import AtlasMpcError
 from atlas_mpc.metrics import RunMetrics
-from atlas_mpc.outputs import check_output_dir, dumps_json, holds_only, staged_dir
+from atlas_mpc.outputs import check_output_dir, dumps_json, manifest_problem, staged_dir
 from atlas_mpc.profiles import Profile
 from atlas_mpc.simulation import SimulationResult
 
@@ -109,20 +109,14 @@ def _write_csv(path: Path, header: list[str], data: np.ndarray) -> None:
             w.writerow([_fmt(x) for x in row])
 
 
-#: The files of a run directory; a directory holding these and nothing else is an
-#: earlier run, which ``force=True`` may replace.
-RUN_FILES = ("commands.csv", "trajectory.csv", "run.json", "report.html", "reference.csv",
-             "failed_qps")  # fmt: skip
-
-
 def is_run_dir(d: Path) -> bool:
-    """``d`` holds an earlier run's files and nothing else."""
-    return holds_only(d, "run.json", set(RUN_FILES))
+    """``d`` holds an earlier run and nothing its manifest does not list."""
+    return manifest_problem(d, "run") is None
 
 
 def check_run_dir(out_dir: str | Path, *, force: bool = False) -> Path:
     """Check before a run that ``out_dir`` may receive it (see :mod:`atlas_mpc.outputs`)."""
-    return check_output_dir(out_dir, force=force, is_previous=is_run_dir, kind="run")
+    return check_output_dir(out_dir, force=force, kind="run")
 
 
 def fill_run_dir(
@@ -202,7 +196,7 @@ def write_run(
     with ``force=True``; anything else raises :class:`~atlas_mpc.errors.OutputError`
     and leaves it untouched.
     """
-    with staged_dir(out_dir, force=force, is_previous=is_run_dir, kind="run") as tmp:
+    with staged_dir(out_dir, force=force, kind="run") as tmp:
         fill_run_dir(
             tmp, result, config, profile, metrics, extra, report=report, reference=reference
         )

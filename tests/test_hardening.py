@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import shutil
 import subprocess
 import time
 from pathlib import Path
@@ -151,37 +152,91 @@ def test_default_out_is_a_new_directory_every_time(tmp_path, monkeypatch, capsys
     assert len(runs) == 2 and all((r / "run.json").is_file() for r in runs)
 
 
+def _killed_publication(parent: Path, name: str, *, moved_aside: bool) -> tuple[Path, Path]:
+    """What a process killed (SIGKILL) while publishing ``parent/name`` leaves: its
+    journal, its half-written staging directory and, if it had moved the earlier
+    output aside, that output. Returns (staging, moved-aside) paths."""
+    from atlas_mpc.outputs import _write_journal
+
+    dead, token = 2**22 + 12345, "0123456789ab"  # pid above the default pid_max
+    stem = f".{name}.atlas-%s-{dead}-{token}"
+    staging, aside = parent / (stem % "tmp"), parent / (stem % "old")
+    staging.mkdir()
+    (staging / "commands.csv").write_text("half")
+    if moved_aside:
+        aside.mkdir()
+        (aside / "run.json").write_text("{}")
+    _write_journal(parent / (stem % "publish" + ".json"), staging.name,
+                   aside.name if moved_aside else None)  # fmt: skip
+    return staging, aside
+
+
 def test_stale_staging_of_a_killed_run_is_cleaned_up(tmp_path, small_cfg):
-    """Leftovers of a process killed while publishing (its hidden staging directory,
-    its earlier run moved aside) are removed or put back by the next write there."""
+    """Leftovers of a process killed while publishing (named by its journal: its
+    staging directory, its earlier run moved aside) are removed or put back by the next
+    write there, and the journal goes with them."""
     path = _profile(tmp_path)
-    dead = 2**22 + 12345  # above the default pid_max: never a live process
-    (tmp_path / f".run.tmp-{dead}-abc").mkdir()
-    (tmp_path / f".run.tmp-{dead}-abc" / "commands.csv").write_text("half")
-    moved = tmp_path / f".other.old-{dead}"
-    moved.mkdir()
-    (moved / "run.json").write_text("{}")
+    staging, _ = _killed_publication(tmp_path, "run", moved_aside=False)
+    _, aside = _killed_publication(tmp_path, "other", moved_aside=True)
     assert main(["cue", str(path), "--config", str(small_cfg), "--out", str(tmp_path / "run")]) == 0
-    assert not (tmp_path / f".run.tmp-{dead}-abc").exists()
-    assert (
-        main(
-            [
-                "cue",
-                str(path),
-                "--config",
-                str(small_cfg),
-                "--out",
-                str(tmp_path / "x"),
-                "--controller",
-                "washout",
-            ]
-        )
-        == 0
-    )
+    assert not staging.exists()
     from atlas_mpc.outputs import clean_stale
 
     clean_stale(tmp_path, "other")
     assert (tmp_path / "other" / "run.json").read_text() == "{}"  # put back
+    assert not aside.exists()
+    assert sorted(p.name for p in tmp_path.iterdir() if p.name.startswith(".")) == []
+
+
+def test_directories_named_like_staging_are_never_touched_without_a_journal(tmp_path, small_cfg):
+    """A user's directories whose names look like staging or moved-aside names (of this
+    or an older version), without a journal naming them, are neither removed nor moved
+    into the output's place."""
+    path = _profile(tmp_path)
+    dead = 2**22 + 12345
+    lookalikes = [f".run.tmp-{dead}-abc", f".run.old-{dead}", f".run.atlas-tmp-{dead}-00aa",
+                  f".run.atlas-old-{dead}-00aa"]  # fmt: skip
+    for n in lookalikes:
+        (tmp_path / n).mkdir()
+        (tmp_path / n / "mine.txt").write_text(n)
+    out = tmp_path / "run"
+    base = ["cue", str(path), "--config", str(small_cfg), "--controller", "washout"]
+    assert main([*base, "--out", str(out)]) == 0
+    assert main([*base, "--out", str(out), "--force"]) == 0
+    for n in lookalikes:
+        assert (tmp_path / n / "mine.txt").read_text() == n
+    assert json.loads((out / "run.json").read_text())["controller"] == "washout"
+
+
+def test_force_replaces_only_what_the_earlier_outputs_manifest_lists(tmp_path, capsys, small_cfg):
+    """--force on an earlier output holding a file the user put inside it (at any depth)
+    or a directory where the output wrote a file refuses, naming the entry; every file
+    stays as it was. An output of another kind is not replaced either."""
+    path = _profile(tmp_path)
+    out = tmp_path / "run"
+    base = ["cue", str(path), "--config", str(small_cfg), "--controller", "washout"]
+    assert main([*base, "--out", str(out)]) == 0
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["kind"] == "run" and manifest["entries"]["run.json"] == "file"
+    (out / "notes.txt").write_text("mine")
+    before = _snapshot(out)
+    _refused(capsys, [*base, "--out", str(out), "--force"], "notes.txt", "does not list")
+    assert _snapshot(out) == before
+    (out / "notes.txt").unlink()
+    (out / "report.html").mkdir()  # a directory where an output file's name would go
+    (out / "report.html" / "draft.md").write_text("mine")
+    _refused(capsys, [*base, "--out", str(out), "--force"], "report.html")
+    assert (out / "report.html" / "draft.md").read_text() == "mine"
+    shutil.rmtree(out / "report.html")
+    assert main([*base, "--out", str(out), "--force"]) == 0  # only its own files: replaced
+    batch = tmp_path / "batch"
+    assert main(["batch", str(path), "--config", str(small_cfg), "--controller", "washout",
+                 "--out", str(batch)]) == 0  # fmt: skip
+    _refused(capsys, [*base, "--out", str(batch), "--force"], "earlier batch, not a run")
+    (batch / "p" / "analysis.ipynb").write_text("{}")  # inside a run inside the batch
+    _refused(capsys, ["batch", str(path), "--config", str(small_cfg), "--controller",
+                      "washout", "--out", str(batch), "--force"], "p/analysis.ipynb")  # fmt: skip
+    assert (batch / "p" / "analysis.ipynb").read_text() == "{}"
 
 
 def test_sigterm_during_cue_leaves_nothing_behind(tmp_path):
@@ -747,20 +802,17 @@ def test_output_paths_that_cannot_be_published_are_refused_before_the_run(tmp_pa
     from atlas_mpc.errors import OutputError
     from atlas_mpc.outputs import check_output_dir, staged_dir
 
-    def never(_d):
-        return False
-
     here = tmp_path / "empty"
     here.mkdir()
     monkeypatch.chdir(here)
     with pytest.raises(OutputError, match="current directory"):
-        check_output_dir(".", is_previous=never)
+        check_output_dir(".")
     with pytest.raises(OutputError, match="mount point"):
-        check_output_dir("/", is_previous=never)
+        check_output_dir("/")
     target = tmp_path / "target"
     target.mkdir()
     link = tmp_path / "link"
     link.symlink_to(target)
-    with staged_dir(link, force=False, is_previous=never) as d:
+    with staged_dir(link, force=False) as d:
         (d / "run.json").write_text("{}")
     assert link.is_symlink() and (target / "run.json").exists()
