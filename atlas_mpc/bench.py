@@ -22,7 +22,7 @@ import numpy as np
 
 from atlas_mpc.config import SOLVERS, Config
 from atlas_mpc.metrics import run_metrics
-from atlas_mpc.profiles import PROFILE_DIR, load_profile
+from atlas_mpc.profiles import PROFILE_DIR, Profile, load_profile
 from atlas_mpc.simulation import simulate
 
 BENCH_PROFILE = PROFILE_DIR / "aircraft_f16_roll_360.csv"
@@ -68,7 +68,8 @@ def run_preset(config: Config, preset: str, profile_path=BENCH_PROFILE, progress
 
     name = "ipopt" if preset == DOMPC else preset
     cfg = dataclasses.replace(config, solver=dataclasses.replace(config.solver, name=name))
-    profile = load_profile(profile_path).resample(cfg.mpc.control_period)
+    raw = profile_path if isinstance(profile_path, Profile) else load_profile(profile_path)
+    profile = raw.resample(cfg.mpc.control_period)
     t0 = time.perf_counter()
     if preset == DOMPC:
         from atlas_mpc.dompc import DoMpcSolver
@@ -104,11 +105,12 @@ def bench(
     if bad:  # refused before any preset runs
         raise AtlasMpcError(f"unknown bench preset {bad[0]!r}; available: {', '.join(known)}")
     presets = list(dict.fromkeys(["ipopt", *(presets or known)]))  # IPOPT first
+    raw = load_profile(profile_path)  # read once, before any preset (a FIFO reads once)
     rows, ref = [], None
     for preset in presets:
         if progress:
             progress(preset)
-        m, st, setup, prof = run_preset(config, preset, profile_path)
+        m, st, setup, prof = run_preset(config, preset, raw)
         breakdown = None
         if prof:
             data_ms = 1e3 * np.asarray(prof["qp_data_s"])

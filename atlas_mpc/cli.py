@@ -17,9 +17,10 @@ from atlas_mpc.errors import AtlasMpcError
 def _cmd_inspect(args: argparse.Namespace) -> int:
     from atlas_mpc.config import load_config
     from atlas_mpc.inspect import format_summary, platform_summary
+    from atlas_mpc.outputs import dumps_json
 
     summary = platform_summary(load_config(args.config))
-    print(json.dumps(summary, indent=2) if args.json else format_summary(summary))
+    print(dumps_json(summary), end="") if args.json else print(format_summary(summary))
     return 0
 
 
@@ -336,6 +337,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     from atlas_mpc.config import load_config
 
     recorded = load_bench(args.compare_to) if args.compare_to else None  # before the work
+    if args.save and Path(args.save).exists() and not args.force:
+        raise AtlasMpcError(f"{args.save}: exists (use --force to replace it)")
     out = bench(
         load_config(args.config),
         presets=args.presets,
@@ -351,7 +354,9 @@ def _cmd_bench(args: argparse.Namespace) -> int:
             raise AtlasMpcError(f"{path}: exists (use --force to replace it)")
         path.write_text(dumps_json(data), encoding="utf-8")
     if args.json:
-        print(json.dumps(data, indent=2, allow_nan=False, default=str))
+        from atlas_mpc.outputs import dumps_json
+
+        print(dumps_json(data), end="")
     else:
         print(format_bench(out))
     if recorded is not None:
@@ -417,7 +422,9 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     config = load_config(args.config)
     res = evaluate({}, config.to_dict(), list(args.profiles))
     if args.json:
-        print(json.dumps(res, indent=2))
+        from atlas_mpc.outputs import dumps_json
+
+        print(dumps_json(res), end="")
         return 0 if res["status"] == "ok" else 1
     for path, E in res["per_profile_E"].items():
         print(f"{E:8.3f}  {path}")

@@ -211,57 +211,71 @@ def replay(run_dir: str | Path) -> tuple[SimulationResult, dict]:
 
 
 def _cue_task(task: tuple):
-    """Task: one controller on one profile; its run directory's files and
-    ``(result, metrics, wall time [s])``."""
+    """Task: one controller on one profile (read by the caller, once); its run
+    directory's files and ``(result, metrics, wall time [s])``."""
     import time
 
     from atlas_mpc.executors import TaskOutput, directory_bytes
 
-    path, frame, config, controller, sanity = task
+    raw, config, controller, sanity = task
     t0 = time.perf_counter()
 
     def write(d: Path):
         with warnings.catch_warnings():  # the parent warned when it checked the inputs
             warnings.simplefilter("ignore")
-            run = cue(path, frame=frame, config=config, controller=controller, out_dir=d,
-                      sanity=sanity)  # fmt: skip
+            run = cue(raw, config=config, controller=controller, out_dir=d, sanity=sanity)
         return run.result, run.metrics, time.perf_counter() - t0
 
     value, files = directory_bytes(write)
     return TaskOutput(value=value, files=files)
 
 
-def _file_sha256(path: str | Path) -> str:
-    import hashlib
-
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+#: A profile as read for a batch job, or why it could not be (as a task failure's text).
+Input = Profile | str
 
 
-def _inputs(profiles, validate: Callable[[Path], object] | None = None) -> dict[str, str]:
-    """The profiles resolved (files, bundled names) as ``{stem: path}``, each passed to
-    ``validate`` first; two profiles of one name are refused (their runs would
+def _inputs(
+    profiles, frame: Frame | str | None, config: Config, *, sanity: bool, strict: bool = True
+) -> dict[str, Input]:
+    """Every profile (files, bundled names) read once, here, as ``{stem: Profile}``:
+    a FIFO or a process substitution cannot be read twice, and the tasks get the
+    profile itself. Without ``strict`` a profile that cannot be read is kept as its
+    error's text. Two profiles of one name are refused (their runs would
     overwrite each other)."""
     from atlas_mpc.profiles import resolve_profile
 
-    stems: dict[str, str] = {}
-    for p in (resolve_profile(p) for p in profiles):
-        if validate is not None:
-            validate(p)
-        stem = Path(p).stem
-        if stem in stems and stems[stem] != str(p):
+    stems: dict[str, Input] = {}
+    paths: dict[str, str] = {}
+    for p in profiles:
+        try:
+            path = str(resolve_profile(p))
+        except AtlasMpcError:
+            if strict:
+                raise
+            path = str(p)
+        stem = Path(path).stem
+        if stem in paths and paths[stem] != path:
             raise AtlasMpcError(
-                f"two profiles share the name {stem!r} ({stems[stem]}, {p}); their runs "
+                f"two profiles share the name {stem!r} ({paths[stem]}, {path}); their runs "
                 "would overwrite each other"
             )
-        stems[stem] = str(p)
+        paths[stem] = path
+        try:
+            stems[stem] = load_reference(path, frame, config, sanity=sanity)[0]
+        except AtlasMpcError as exc:
+            if strict:
+                raise
+            stems[stem] = f"{type(exc).__name__}: {exc}"
     return stems
 
 
-def _signature(job: str, config: Config, stems: dict[str, str], **options) -> dict:
-    """What a resumed job must share with the interrupted one."""
+def _signature(job: str, config: Config, stems: dict[str, Input], **options) -> dict:
+    """What a resumed job must share with the interrupted one (the inputs by the
+    SHA-256 of the bytes read)."""
     from atlas_mpc import __version__
 
-    inputs = {stem: _file_sha256(p) for stem, p in stems.items()}
+    inputs = {stem: p.sha256 if isinstance(p, Profile) else p
+              for stem, p in stems.items()}  # fmt: skip
     return {"job": job, "version": __version__, "config": config.to_dict(), "inputs": inputs,
             "options": options}  # fmt: skip
 
@@ -299,12 +313,12 @@ def compare(
     if not profiles:
         raise AtlasMpcError("compare needs at least one profile")
     check_controllers(controllers)
-    stems = _inputs(profiles, lambda p: load_reference(p, frame, config, sanity=sanity))
+    stems = _inputs(profiles, frame, config, sanity=sanity)
     check_output_dir(out_dir, force=force, kind="comparison")
     sig = _signature("compare", config, stems, controllers=list(controllers), frame=frame,
                      sanity=sanity)  # fmt: skip
     store = ResumeStore(out_dir, sig)
-    tasks = {f"{stem}/{c}": (p, frame, config, c, sanity) for stem, p in stems.items()
+    tasks = {f"{stem}/{c}": (p, config, c, sanity) for stem, p in stems.items()
              for c in controllers}  # fmt: skip
     with executor(workers, scheduler, dask) as ex:
         done = run_tasks(_cue_task, tasks, ex, store, progress)
@@ -377,18 +391,20 @@ def batch(
 
     config = config or Config()
     check_controllers([controller])
-    stems = _inputs(_expand(profiles))  # read by each task: a bad one is a recorded failure
+    stems = _inputs(_expand(profiles), frame, config, sanity=sanity, strict=False)
     check_output_dir(out_dir, force=force, kind="batch")
     store = ResumeStore(out_dir, _signature("batch", config, stems, controller=controller,
                                             frame=frame, sanity=sanity))  # fmt: skip
-    tasks = {stem: (p, frame, config, controller, sanity) for stem, p in stems.items()}
+    tasks = {stem: (p, config, controller, sanity) for stem, p in stems.items()
+             if isinstance(p, Profile)}  # fmt: skip
     with executor(workers, scheduler, dask) as ex:
         done = run_tasks(_cue_task, tasks, ex, store, progress)
+    done = {stem: done[stem] if stem in done else TaskFailure(p) for stem, p in stems.items()}
     with staged_dir(out_dir, force=force, kind="batch") as tmp:
         buf = io.StringIO()
         w = csv.writer(buf)
         w.writerow(BATCH_COLUMNS)
-        for stem in tasks:
+        for stem in done:
             if not isinstance(done[stem], TaskFailure):
                 write_files(tmp / stem, done[stem].files)
             w.writerow(_summary_row(stem, done[stem]))

@@ -816,3 +816,29 @@ def test_output_paths_that_cannot_be_published_are_refused_before_the_run(tmp_pa
     with staged_dir(link, force=False) as d:
         (d / "run.json").write_text("{}")
     assert link.is_symlink() and (target / "run.json").exists()
+
+
+def test_compare_and_batch_read_a_fifo_once(tmp_path, small_cfg):
+    """A profile given as a FIFO (what a process substitution is) is read once, by the
+    command itself: `compare` and `batch` finish instead of hanging on a second read,
+    and the runs record the bytes read (their SHA-256)."""
+    import hashlib
+    import os
+    import threading
+
+    from atlas_mpc.config import load_config
+    from atlas_mpc.jobs import batch, compare
+
+    src = _profile(tmp_path).read_bytes()
+    cfg = load_config(small_cfg)
+    for job, kw in ((compare, {"controllers": ("washout",)}), (batch, {"controller": "washout"})):
+        fifo = tmp_path / f"{job.__name__}_fifo.csv"
+        os.mkfifo(fifo)
+        writer = threading.Thread(target=fifo.write_bytes, args=(src,), daemon=True)
+        writer.start()
+        out = job([fifo], out_dir=tmp_path / job.__name__, config=cfg, workers=1, **kw)
+        writer.join(timeout=10)
+        assert not writer.is_alive()
+        run = out / fifo.stem / "washout" if job is compare else out / fifo.stem
+        recorded = json.loads((run / "run.json").read_text())["profile"]
+        assert recorded["sha256"] == hashlib.sha256(src).hexdigest()
