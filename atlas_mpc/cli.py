@@ -1,4 +1,8 @@
-"""Command-line interface: argument parsing only; each subcommand calls one library function."""
+"""Command-line interface: argument parsing only; each subcommand calls one library function.
+
+Every command exits with one of :data:`EXIT_CODES` (also in ``atlas-mpc --help`` and
+the README).
+"""
 
 from __future__ import annotations
 
@@ -12,6 +16,18 @@ from pathlib import Path
 
 from atlas_mpc import __version__
 from atlas_mpc.errors import AtlasMpcError
+
+#: The exit codes of every command.
+EXIT_CODES = (
+    (0, "done"),
+    (1, "done, but the result fails its check: batch (a profile failed), check (a profile "
+        "is inconsistent), tune (every trial failed), evaluate (the configuration failed)"),
+    (2, "bad input: a file, option, configuration or output path, named on one line "
+        "(nothing is run or written)"),
+    (3, "internal error (please report it; ATLAS_MPC_DEBUG=1 shows the traceback)"),
+    (130, "interrupted (SIGINT, Ctrl-C), whatever solver runs; nothing half-written is left"),
+    (143, "terminated (SIGTERM); nothing half-written is left"),
+)  # fmt: skip
 
 
 def _cmd_inspect(args: argparse.Namespace) -> int:
@@ -412,14 +428,21 @@ def _cmd_tune(args: argparse.Namespace) -> int:
             f"peak skid utilisation {b['peak_skid_utilisation']:.3f}, "
             f"p99 step {b['p99_step_ms']:.2f} ms -> {outcome.best_toml}, {outcome.pareto_png}"
         )
+    if outcome.n_ok == 0:  # the study ran, but nothing in it can be used (exit 1)
+        print(f"atlas-mpc tune: every trial failed; their reasons are in "
+              f"{outcome.trials_csv}", file=sys.stderr)  # fmt: skip
+        return 1
     return 0
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
     from atlas_mpc.config import load_config
+    from atlas_mpc.jobs import load_reference
     from atlas_mpc.tuning.trial import evaluate
 
     config = load_config(args.config)
+    for path in args.profiles:  # a bad profile is bad input (exit 2), not a failed trial
+        load_reference(path, None, config)
     res = evaluate({}, config.to_dict(), list(args.profiles))
     if args.json:
         from atlas_mpc.outputs import dumps_json
@@ -434,7 +457,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
             f"{res['peak_skid_utilisation']:.3f}, p99 step {res['p99_step_ms']:.2f} ms"
         )
         return 0
-    print(f"failed: {res['reason']}", file=sys.stderr)
+    print(f"atlas-mpc evaluate: the configuration failed on these profiles: {res['reason']}",
+          file=sys.stderr)  # fmt: skip
     return 1
 
 
@@ -507,7 +531,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     PREVIEWS = [p.value for p in Preview]
     parser = argparse.ArgumentParser(
-        prog="atlas-mpc", description="Model-predictive motion cueing for the Atlas sphere."
+        prog="atlas-mpc",
+        description="Model-predictive motion cueing for the Atlas sphere.",
+        epilog="exit codes: " + "; ".join(f"{c} {what}" for c, what in EXIT_CODES),
     )
     parser.add_argument("--version", action="version", version=f"atlas_mpc {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -915,7 +941,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except Terminated:
         print("atlas-mpc: terminated; nothing half-written was left behind", file=sys.stderr)
         return 143
-    except KeyboardInterrupt:
+    except KeyboardInterrupt:  # IPOPT's interrupt is raised as one too (solvers.py)
         print("atlas-mpc: interrupted; nothing half-written was left behind", file=sys.stderr)
         return 130
     except BrokenPipeError:  # output piped into head & co.

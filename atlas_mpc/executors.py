@@ -23,6 +23,7 @@ import hashlib
 import json
 import os
 import pickle
+import re
 import shutil
 import sys
 import tempfile
@@ -41,6 +42,32 @@ LOG_EVERY_S = 10.0
 DASK_RETRIES = 2
 #: How long a scheduler gets to answer [s].
 CONNECT_TIMEOUT_S = 10.0
+
+
+_ADDRESS = re.compile(r"^(?:tcp|tls)://(?:\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):(?P<port>\d{1,5})$")
+
+
+def check_scheduler_address(address: str) -> str:
+    """A dask scheduler address, ``tcp://HOST:PORT`` (or ``tls://``), checked before
+    any work; refused naming it otherwise."""
+    m = _ADDRESS.match(address) if isinstance(address, str) else None
+    if m is None or not 0 < int(m["port"]) < 65536:
+        raise AtlasMpcError(
+            f"--scheduler {address!r} is not a scheduler address; give tcp://HOST:PORT"
+        )
+    return address
+
+
+def connect(address: str):
+    """A dask.distributed Client of the scheduler at ``address``; an unreachable one is
+    an :class:`AtlasMpcError` naming it (after :data:`CONNECT_TIMEOUT_S`)."""
+    from distributed import Client
+
+    check_scheduler_address(address)
+    try:
+        return Client(address, timeout=CONNECT_TIMEOUT_S)
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise AtlasMpcError(f"cannot reach the dask scheduler {address}: {exc}") from None
 
 
 @dataclass(frozen=True)
@@ -93,7 +120,7 @@ class Executor(Protocol):
     def run(self, fn: Callable, tasks: Mapping[str, Any]) -> Iterator[tuple[str, Any]]: ...
 
 
-def _worker_init() -> None:
+def worker_init() -> None:
     """In every local worker: die with the parent (Linux), leave Ctrl-C to it."""
     import signal
 
@@ -108,7 +135,7 @@ def _worker_init() -> None:
         pass
 
 
-def _stop_pool(ex) -> None:
+def stop_pool(ex) -> None:
     """Cancel pending work and terminate the pool's processes at once."""
     procs = list(getattr(ex, "_processes", {}).values())
     ex.shutdown(wait=False, cancel_futures=True)
@@ -142,14 +169,14 @@ class LocalExecutor:
         ex = cf.ProcessPoolExecutor(
             max_workers=min(self.workers, len(tasks)),
             mp_context=mp.get_context("spawn"),
-            initializer=_worker_init,
+            initializer=worker_init,
         )
         try:
             futures = {ex.submit(_guarded, fn, task): key for key, task in tasks.items()}
             for fut in cf.as_completed(futures):
                 yield futures[fut], fut.result()
         except BaseException:
-            _stop_pool(ex)
+            stop_pool(ex)
             raise
         ex.shutdown(wait=True)
 
@@ -175,10 +202,7 @@ class DaskExecutor:
                                         dashboard_address=None)  # fmt: skip
             self.client = Client(self.cluster)
         else:
-            try:
-                self.client = Client(scheduler, timeout=CONNECT_TIMEOUT_S)
-            except (OSError, TimeoutError) as exc:
-                raise AtlasMpcError(f"cannot reach the dask scheduler {scheduler}: {exc}") from None
+            self.client = connect(scheduler)
 
     def run(self, fn: Callable, tasks: Mapping[str, Any]) -> Iterator[tuple[str, Any]]:
         from distributed import as_completed

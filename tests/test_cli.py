@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -205,3 +206,16 @@ def test_empty_lists_and_unknown_presets_are_refused_before_any_work(argv, text,
     r = subprocess.run([sys.executable, "-m", "atlas_mpc.cli", *argv], capture_output=True,
                        text=True, timeout=60, cwd=tmp_path)  # fmt: skip
     assert r.returncode == 2 and text in r.stderr
+
+
+def test_exit_code_table_is_the_readmes():
+    """The exit codes main() uses are the documented table: every code in
+    cli.EXIT_CODES is a row of the README's table, and --help ends with them."""
+    import re
+
+    from atlas_mpc.cli import EXIT_CODES, build_parser
+
+    readme = (Path(__file__).resolve().parent.parent / "README.md").read_text(encoding="utf-8")
+    rows = {int(m[1]) for m in re.finditer(r"^\| (\d+) \| ", readme, flags=re.M)}
+    assert {c for c, _ in EXIT_CODES} <= rows
+    assert "exit codes: 0 done" in build_parser().format_help().replace("\n", " ")

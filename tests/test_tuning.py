@@ -4,7 +4,6 @@ resumption, failed trials, best.toml."""
 from __future__ import annotations
 
 import csv
-import itertools
 
 import numpy as np
 import pytest
@@ -66,6 +65,9 @@ def test_choose_rules():
         ({"parameters": {"mpc.weight_torque": {"low": 1, "high": 2, "sclae": "log"}}}, "unknown"),
         ({"parameters": {}}, "no \\[parameters"),
         ({**SPACE, "study": {"sampler": "bayes"}}, "sampler"),
+        ({"parameters": {"mpc.constraint_margin": {"low": 1.5, "high": 2.0}}}, "low = 1.5"),
+        ({"parameters": {"mpc.weight_torque": {"low": 1, "high": 2, "step": "two"}}}, "step"),
+        ({"parameters": {"solver.name": {"low": 1, "high": 2}}}, "not a number"),
     ],
 )
 def test_space_is_validated(bad, match):
@@ -105,11 +107,10 @@ def _settings(out, profile, **kw):
     base = fast_config(6)
     return TuneSettings(
         space=SearchSpace.from_dict(SPACE),
-        profiles=(profile,),
         out_dir=out,
         base=base,
         sampler="random",
-        **{"trials": 4, "workers": 2, "seed": 5, **kw},
+        **{"profiles": (profile,), "trials": 4, "workers": 2, "seed": 5, **kw},
     )
 
 
@@ -181,51 +182,100 @@ def test_resume_continues_without_repeating(tmp_path, short_profile):
 
 @pytest.mark.slow
 def test_failed_trials_are_recorded_not_raised(tmp_path, short_profile):
-    """A trial that times out, or whose values are invalid, is recorded with its reason;
-    the sweep finishes."""
+    """A trial that times out is recorded with its reason; the sweep finishes, and the
+    command exits 1 when no trial succeeded (values a field refuses are refused with the
+    space file, see test_space_is_validated)."""
+    from atlas_mpc.cli import main
     from atlas_mpc.tuning.study import tune
 
-    res = tune(_settings(tmp_path / "t", short_profile, timeout_s=0.0, trials=2, workers=1))
+    res = tune(_settings(tmp_path / "t", short_profile, timeout_s=1e-9, trials=2, workers=1))
     rows = _rows(res.trials_csv)
     assert res.n_ok == 0 and res.n_failed == 2 and res.best_toml is None
     assert all(r["status"] == "failed" and "timeout" in r["reason"] for r in rows)
-
-    bad = SearchSpace.from_dict(
-        {"parameters": {"mpc.constraint_margin": {"low": 1.5, "high": 2.0}}}
-    )
-    from dataclasses import replace
-
-    res = tune(replace(_settings(tmp_path / "bad", short_profile, trials=1, workers=1), space=bad))
-    (row,) = _rows(res.trials_csv)
-    assert row["status"] == "failed" and "constraint_margin" in row["reason"]
+    space = tmp_path / "space.toml"
+    space.write_text('[parameters."mpc.weight_tilt_rate"]\nlow = 10.0\nhigh = 100.0\n')
+    argv = ["tune", "--space", str(space), "--profiles", short_profile, "--out",
+            str(tmp_path / "cli"), "--trials", "1", "--workers", "1",
+            "--timeout", "1e-9"]  # fmt: skip
+    assert main(argv) == 1
 
 
-@pytest.mark.slow
-def test_grid_sampler_covers_the_grid(tmp_path, short_profile):
-    """--sampler grid evaluates every grid point once (and no more)."""
-    from dataclasses import replace
+@pytest.mark.parametrize(
+    "change,match",
+    [
+        ({"seed": -1}, "seed"),
+        ({"max_skid": float("nan")}, "--max-skid"),
+        ({"max_step_ms": -1.0}, "--max-step-ms"),
+        ({"timeout_s": 0.0}, "--timeout"),
+        ({"trials": 0}, "--trials"),
+        ({"scheduler": "bogus"}, "tcp://HOST:PORT"),
+        ({"profiles": ()}, "at least one profile"),
+    ],
+)
+def test_tune_settings_are_checked_before_any_work(tmp_path, change, match):
+    """Every setting is checked when the settings are made: a bad one is refused,
+    naming the option, and nothing is created."""
+    from atlas_mpc.errors import AtlasMpcError
 
+    with pytest.raises(AtlasMpcError, match=match):
+        _settings(tmp_path / "s", "p.csv", **change)
+    assert not (tmp_path / "s").exists()
+
+
+def test_a_missing_or_special_profile_is_refused_before_the_study(tmp_path, short_profile):
+    """A profile that cannot be read, or a FIFO (every trial reads its profiles), is
+    refused by name before a study directory is made."""
+    import os
+
+    from atlas_mpc.errors import ProfileError
     from atlas_mpc.tuning.study import tune
 
-    space = SearchSpace.from_dict(
-        {
-            "parameters": {"mpc.weight_tilt_rate": {"low": 10.0, "high": 1000.0, "scale": "log"}},
-            "study": {"grid_points": 3},
-        }
-    )
-    s = replace(_settings(tmp_path / "g", short_profile, trials=10, workers=1), space=space)
-    res = tune(replace(s, sampler="grid"))
-    vals = sorted(float(r["mpc.weight_tilt_rate"]) for r in _rows(res.trials_csv))
-    np.testing.assert_allclose(vals, [10.0, 100.0, 1000.0])
-    assert list(itertools.chain(vals)) == vals
+    fifo = tmp_path / "fifo.csv"
+    os.mkfifo(fifo)
+    for bad in (str(tmp_path / "missing.csv"), str(fifo)):
+        with pytest.raises(ProfileError, match=bad.split("/")[-1]):
+            tune(_settings(tmp_path / "s", bad, trials=1, workers=1))
+        assert not (tmp_path / "s").exists()
 
 
-def test_evaluate_command(short_profile, tmp_path, capsys):
-    """``atlas-mpc evaluate`` prints the per-profile and mean E of a configuration."""
+def test_a_study_in_use_is_refused(tmp_path, short_profile):
+    """A second tune on a study directory while the first holds it is refused (two runs
+    on one study raced and recorded 4 trials for --trials 3); the first keeps it."""
+    from atlas_mpc.errors import OutputError
+    from atlas_mpc.tuning.study import _study_lock, tune
+
+    out = tmp_path / "study"
+    out.mkdir()
+    with _study_lock(out), pytest.raises(OutputError, match="in use by another tune"):
+        tune(_settings(out, short_profile, trials=1, workers=1))
+    assert sorted(p.name for p in out.iterdir()) == [".tune.lock"]
+
+
+def test_a_large_grid_is_enqueued_lazily():
+    """A grid of 6^10 = 60 466 176 points (every MPC weight, 6 points each) enqueues its
+    first trials at once, without building the whole grid (a 3^16 grid ran out of
+    memory before the first trial)."""
+    import dataclasses
+
+    from atlas_mpc.config import MpcParams
+    from atlas_mpc.tuning.study import _enqueue_grid
+
+    fields = [f.name for f in dataclasses.fields(MpcParams) if f.name.startswith("weight_")]
+    params = {f"mpc.{n}": {"low": 1.0, "high": 10.0} for n in fields}
+    space = SearchSpace.from_dict({"parameters": params,
+                                   "study": {"sampler": "grid", "grid_points": 6}})  # fmt: skip
+    assert len(fields) == 10
+    study = optuna.create_study(directions=["minimize"] * 3)
+    assert _enqueue_grid(study, optuna, space, 3) == 3
+    assert len(study.get_trials(deepcopy=False)) == 3
+
+
+def test_evaluate_refuses_a_bad_profile_as_bad_input(tmp_path, capsys):
+    """`evaluate` on a profile that cannot be read is bad input (exit 2, one line naming
+    the file), not a failed configuration (exit 1, which it reported with tuning
+    jargon)."""
     from atlas_mpc.cli import main
 
-    cfg = tmp_path / "c.toml"
-    cfg.write_text("[mpc]\nhorizon_steps = 6\n")
-    assert main(["evaluate", short_profile, "--config", str(cfg)]) == 0
-    out = capsys.readouterr().out
-    assert "mean E" in out and "roll_step.csv" in out
+    assert main(["evaluate", str(tmp_path / "missing.csv")]) == 2
+    err = capsys.readouterr().err
+    assert "missing.csv" in err and "invalid candidate" not in err

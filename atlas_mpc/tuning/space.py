@@ -102,6 +102,14 @@ class SearchSpace:
             current = getattr(defaults, section)
             if key not in {f.name for f in dataclasses.fields(current)}:
                 raise ConfigError(f"{section} has no field {key!r}", field=where, file=file)
+            value = getattr(current, key)
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise ConfigError(
+                    f"{name} is not a number (its default is {value!r}); only numeric "
+                    "fields can be searched",
+                    field=where,
+                    file=file,
+                )
             if not isinstance(table, Mapping):
                 raise ConfigError("must be a table", field=where, file=file)
             bad = set(table) - _PARAM_KEYS
@@ -133,8 +141,15 @@ class SearchSpace:
             if scale == "log" and low <= 0:
                 raise ConfigError("a log scale needs low > 0", field=where, value=low, file=file)
             step = table.get("step")
-            if step is not None and (scale == "log" or not float(step) > 0):
-                raise ConfigError("step needs a linear scale and step > 0", field=where, file=file)
+            if step is not None and (
+                isinstance(step, bool) or not isinstance(step, int | float)
+                or scale == "log" or not math.isfinite(step) or not step > 0
+            ):  # fmt: skip
+                raise ConfigError(
+                    "step needs a linear scale and a number > 0", field=where, value=step,
+                    file=file,
+                )  # fmt: skip
+            _check_range(defaults, name, low, high, kind == "int", where, file)
             params.append(
                 Parameter(
                     name,
@@ -175,6 +190,22 @@ class SearchSpace:
     def grid(self) -> dict[str, list]:
         """The full grid (``grid`` sampler)."""
         return {p.name: p.grid(self.grid_points) for p in self.parameters}
+
+
+def _check_range(
+    defaults: Config, name: str, low: float, high: float, integer: bool, where: str, file: str
+) -> None:
+    """Both ends of a range must be values the field accepts (its declared range), or
+    every trial out there would fail; refused naming the key and the end."""
+    for end, v in (("low", low), ("high", high)):
+        try:
+            apply(defaults, {name: round(v) if integer else v})
+        except ConfigError as exc:
+            raise ConfigError(
+                f"{end} = {v:g} is not a value {name} accepts: {exc.message}",
+                field=where,
+                file=file,
+            ) from None
 
 
 def apply(config: Config, values: Mapping[str, Any]) -> Config:

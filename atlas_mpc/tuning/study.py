@@ -18,7 +18,8 @@ import multiprocessing
 import os
 import tempfile
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -26,14 +27,17 @@ from typing import Any
 import numpy as np
 
 from atlas_mpc.config import Config
-from atlas_mpc.errors import ConfigError, OutputError
+from atlas_mpc.errors import ConfigError, OutputError, ProfileError
+from atlas_mpc.executors import check_scheduler_address, connect, stop_pool, worker_init
 from atlas_mpc.outputs import check_output_dir
-from atlas_mpc.tuning.pareto import choose, pareto_front
-from atlas_mpc.tuning.space import SearchSpace, apply
+from atlas_mpc.tuning.pareto import RULES, choose, pareto_front
+from atlas_mpc.tuning.space import SAMPLERS, SearchSpace, apply
 from atlas_mpc.tuning.trial import OBJECTIVES, SKID_RESOLUTION, evaluate
 
 STUDY_NAME = "atlas_mpc_tune"
 JOURNAL = "study.journal"
+#: The lock a running ``tune`` holds on its study directory.
+LOCK = ".tune.lock"
 
 
 def _optuna():
@@ -43,6 +47,11 @@ def _optuna():
         raise ImportError("atlas-mpc tune needs optuna: pip install -e '.[tuning]'") from exc
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     return optuna
+
+
+#: The command-line option of each checked setting, for messages.
+_OPTION = {"trials": "trials", "workers": "workers", "seed": "seed", "max_skid": "max-skid",
+           "max_step_ms": "max-step-ms", "timeout_s": "timeout"}  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -63,6 +72,33 @@ class TuneSettings:
     timeout_s: float = math.inf
     base: Config = field(default_factory=Config)
     base_tables: Mapping[str, Any] | None = None  # the --config file's tables, for best.toml
+
+    def __post_init__(self) -> None:
+        """Every setting checked before any work (a bad one fails no trial: it is
+        refused, naming the option)."""
+        if not self.profiles:
+            raise ConfigError("give at least one profile", field="profiles")
+        checks = {
+            "trials": (self.trials, 1, None, True),
+            "workers": (self.workers, 1, None, True),
+            "seed": (self.seed, 0, 2**31 - 1, True),
+            "max_skid": (self.max_skid, 0.0, None, False),
+            "max_step_ms": (self.max_step_ms, 0.0, None, False),
+            "timeout_s": (self.timeout_s, 0.0, None, False),
+        }
+        for name, (v, lo, hi, integer) in checks.items():
+            ok = not isinstance(v, bool) and isinstance(v, int if integer else int | float)
+            ok = ok and not math.isnan(v) and v > lo - integer and (hi is None or v <= hi)
+            if not ok:
+                bound = f"an integer {lo}…{hi}" if hi is not None else (
+                    f"an integer ≥ {lo}" if integer else f"a number > {lo:g}")  # fmt: skip
+                raise ConfigError(f"must be {bound}", field=f"{name} (--{_OPTION[name]})", value=v)
+        if self.rule not in RULES:
+            raise ConfigError(f"must be one of {RULES}", field="rule", value=self.rule)
+        if self.sampler is not None and self.sampler not in SAMPLERS:
+            raise ConfigError(f"must be one of {SAMPLERS}", field="sampler", value=self.sampler)
+        if isinstance(self.scheduler, str):
+            check_scheduler_address(self.scheduler)
 
     def signature(self) -> str:
         return json.dumps(
@@ -92,7 +128,7 @@ class TuneOutcome:
 
 def _sampler(optuna, settings: TuneSettings, offset: int):
     name = settings.sampler or settings.space.sampler
-    seed = settings.seed + 7919 * offset  # a resumed study continues with fresh draws
+    seed = (settings.seed + 7919 * offset) % 2**32  # a resumed study draws afresh
     if name == "nsga2":
         return optuna.samplers.NSGAIISampler(seed=seed, population_size=max(8, settings.workers))
     if name == "tpe":
@@ -120,9 +156,13 @@ def _distributions(optuna, space: SearchSpace) -> dict:
 
 
 class _LocalPool:
+    """Trials in spawned processes that die with this one (SIGKILL included) and leave
+    Ctrl-C to it, as every local pool of the project's (:mod:`atlas_mpc.executors`)."""
+
     def __init__(self, workers: int) -> None:
         ctx = multiprocessing.get_context("spawn")
-        self.pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+        self.pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
+                                           initializer=worker_init)  # fmt: skip
 
     def submit(self, *args):
         return self.pool.submit(evaluate, *args)
@@ -132,19 +172,22 @@ class _LocalPool:
         return done
 
     def close(self, cancel: bool) -> None:
-        self.pool.shutdown(wait=not cancel, cancel_futures=cancel)
+        if cancel:
+            stop_pool(self.pool)
+        else:
+            self.pool.shutdown(wait=True)
 
 
 class _DaskPool:
     def __init__(self, scheduler) -> None:
         try:
-            from distributed import Client
+            import distributed  # noqa: F401
         except ImportError as exc:  # pragma: no cover
             raise ImportError(
                 "--scheduler needs dask.distributed: pip install -e '.[tuning]'"
             ) from exc
         self.own = isinstance(scheduler, str)
-        self.client = Client(scheduler) if self.own else scheduler
+        self.client = connect(scheduler) if self.own else scheduler
 
     def submit(self, *args):
         return self.client.submit(evaluate, *args, pure=False)
@@ -178,15 +221,22 @@ def is_study_dir(d: Path) -> bool:
         names = [p.name for p in d.iterdir()]
     except OSError:
         return False
-    return JOURNAL in names and all(n in STUDY_FILES or n.startswith((JOURNAL, ".")) for n in names)
+    if not (JOURNAL in names or set(names) == {LOCK}):  # only a lock: killed at the start
+        return False
+    return all(n in STUDY_FILES or n.startswith((JOURNAL, ".")) for n in names)
 
 
 def tune(
     settings: TuneSettings,
     progress: Callable[[int, int, float, float], None] | None = None,
 ) -> TuneOutcome:
-    """Run (or continue) the sweep of ``settings``; write trials.csv, pareto.png, best.toml."""
+    """Run (or continue) the sweep of ``settings``; write trials.csv, pareto.png, best.toml.
+
+    Every profile is read and checked before the study is opened. One study directory
+    serves one ``tune`` at a time (a second is refused while the first runs).
+    """
     optuna = _optuna()
+    _check_profiles(settings)
     # a study directory is resumed (that is what rerunning the command asks for), but a
     # file, or a directory holding anything else, is refused untouched
     out = check_output_dir(
@@ -196,6 +246,75 @@ def tune(
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise OutputError(f"cannot create it: {exc.strerror}", path=str(out)) from None
+    pool = (  # connected before the study is touched: an unreachable scheduler leaves none
+        _DaskPool(settings.scheduler)
+        if settings.scheduler is not None
+        else _LocalPool(max(1, settings.workers))
+    )
+    cancelled = False
+    try:
+        with _study_lock(out):
+            study = _open_study(optuna, settings, out)
+            finished = len(_evaluated(study, optuna))
+            study.sampler = _sampler(optuna, settings, len(study.trials))
+            target = settings.trials
+            if (settings.sampler or settings.space.sampler) == "grid":
+                target = _enqueue_grid(study, optuna, settings.space, target)
+            _sweep(study, optuna, settings, pool, out, finished, target, progress)
+            write_trials_csv(study, settings, out / "trials.csv")
+            return _finish(study, optuna, settings, out)
+    except BaseException:
+        cancelled = True
+        raise
+    finally:
+        pool.close(cancel=cancelled)
+
+
+def _check_profiles(settings: TuneSettings) -> None:
+    """Every profile read once and checked as a trial will read it; a trial reads its
+    profiles again, so each must be a regular file (a FIFO is refused by name)."""
+    import stat
+
+    from atlas_mpc.jobs import load_reference
+    from atlas_mpc.profiles import resolve_profile
+
+    for name in settings.profiles:
+        path = resolve_profile(name)
+        try:
+            regular = stat.S_ISREG(os.stat(path).st_mode)
+        except OSError:
+            regular = True  # load_reference names the file and what is wrong
+        if not regular:
+            raise ProfileError(
+                "is not a regular file; every trial reads its profiles, so save it to a file first",
+                file=str(path),
+            )
+        load_reference(path, None, settings.base)
+
+
+@contextmanager
+def _study_lock(out: Path) -> Iterator[None]:
+    """An exclusive lock on the study directory for this process's lifetime in it (the
+    kernel releases it when the process dies, SIGKILL included)."""
+    import fcntl
+
+    fh = open(out / LOCK, "a+")
+    try:
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            raise OutputError(
+                "is in use by another tune run; wait for it to finish or choose another --out",
+                path=str(out),
+            ) from None
+        yield
+    finally:
+        fh.close()
+
+
+def _open_study(optuna, settings: TuneSettings, out: Path):
+    """The study in ``out`` (created or loaded); trials an interruption left running are
+    marked failed (``interrupted``). A study of other settings is refused."""
     storage = optuna.storages.JournalStorage(
         optuna.storages.journal.JournalFileBackend(str(out / JOURNAL))
     )
@@ -218,65 +337,57 @@ def tune(
     for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)):
         study._storage.set_trial_user_attr(t._trial_id, "reason", "interrupted")
         study.tell(t.number, state=optuna.trial.TrialState.FAIL)
-    finished = len(_evaluated(study, optuna))
-    study.sampler = _sampler(optuna, settings, len(study.trials))
+    return study
+
+
+def _enqueue_grid(study, optuna, space: SearchSpace, target: int) -> int:
+    """Enqueue the first ``target`` grid points not yet evaluated or queued (optuna's
+    GridSampler stops the study from inside tell(), which ask/tell cannot use); the
+    grid is generated lazily. Returns the number of trials the grid allows."""
+    grid = space.grid()
+    n_points = math.prod(len(v) for v in grid.values())
+    target = min(target, n_points)
+    waiting = study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.WAITING,))
+    if waiting:
+        return target
+    seen = [t.params for t in study.get_trials(deepcopy=False)
+            if t.user_attrs.get("reason") != "interrupted"]  # fmt: skip
+    combos = itertools.islice(itertools.product(*grid.values()), target)
+    for combo in combos:
+        point = dict(zip(grid, combo, strict=True))
+        if point not in seen:
+            study.enqueue_trial(point)
+    return target
+
+
+def _sweep(study, optuna, settings: TuneSettings, pool, out: Path, finished: int, target: int,
+           progress) -> None:  # fmt: skip
+    """Ask, run in ``pool`` and tell until ``target`` trials are evaluated."""
     dists = _distributions(optuna, settings.space)
-    target = settings.trials
-    if (settings.sampler or settings.space.sampler) == "grid":
-        # optuna's GridSampler stops the study from inside tell(), which ask/tell cannot
-        # use: the grid points not yet evaluated or queued are enqueued instead
-        grid = settings.space.grid()
-        points = [
-            dict(zip(grid, combo, strict=True)) for combo in itertools.product(*grid.values())
-        ]
-        target = min(target, len(points))
-        waiting = study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.WAITING,))
-        seen = [
-            t.params
-            for t in study.get_trials(deepcopy=False)
-            if t.user_attrs.get("reason") != "interrupted"
-        ]
-        for point in points[:target] if not waiting else []:
-            if point not in seen:
-                study.enqueue_trial(point)
     base = settings.base.to_dict()
     profiles = [str(p) for p in settings.profiles]
-    pool = (
-        _DaskPool(settings.scheduler)
-        if settings.scheduler is not None
-        else _LocalPool(max(1, settings.workers))
-    )
     slots = max(1, settings.workers)
     in_flight: dict = {}
     t_start = time.perf_counter()
     n_new = 0
-    cancelled = False
-    try:
-        while finished + len(in_flight) < target or in_flight:
-            while finished + len(in_flight) < target and len(in_flight) < slots:
-                trial = study.ask(dists)
-                in_flight[pool.submit(trial.params, base, profiles, settings.timeout_s)] = trial
-            for fut in pool.wait(in_flight):
-                trial = in_flight.pop(fut)
-                try:
-                    res = fut.result()
-                except Exception as exc:  # a worker died: recorded, never raised
-                    res = {"status": "failed", "reason": f"worker error: {exc!r}"}
-                _record(study, optuna, trial, res)
-                finished += 1
-                n_new += 1
-                write_trials_csv(study, settings, out / "trials.csv")
-                if progress is not None:
-                    elapsed = time.perf_counter() - t_start
-                    eta = elapsed / n_new * (target - finished)
-                    progress(finished, target, _best_E(study, optuna), eta)
-    except BaseException:
-        cancelled = True
-        raise
-    finally:
-        pool.close(cancel=cancelled)
-    write_trials_csv(study, settings, out / "trials.csv")
-    return _finish(study, optuna, settings, out)
+    while finished + len(in_flight) < target or in_flight:
+        while finished + len(in_flight) < target and len(in_flight) < slots:
+            trial = study.ask(dists)
+            in_flight[pool.submit(trial.params, base, profiles, settings.timeout_s)] = trial
+        for fut in pool.wait(in_flight):
+            trial = in_flight.pop(fut)
+            try:
+                res = fut.result()
+            except Exception as exc:  # a worker died: recorded, never raised
+                res = {"status": "failed", "reason": f"worker error: {exc!r}"}
+            _record(study, optuna, trial, res)
+            finished += 1
+            n_new += 1
+            write_trials_csv(study, settings, out / "trials.csv")
+            if progress is not None:
+                elapsed = time.perf_counter() - t_start
+                eta = elapsed / n_new * (target - finished)
+                progress(finished, target, _best_E(study, optuna), eta)
 
 
 def _record(study, optuna, trial, res: dict) -> None:
