@@ -120,8 +120,13 @@ class Executor(Protocol):
     def run(self, fn: Callable, tasks: Mapping[str, Any]) -> Iterator[tuple[str, Any]]: ...
 
 
-def worker_init() -> None:
-    """In every local worker: die with the parent (Linux), leave Ctrl-C to it."""
+def worker_init(parent: int | None = None) -> None:
+    """In every local worker: die with the parent (Linux), leave Ctrl-C to it.
+
+    ``parent`` is the pid of the process that made the pool: a parent killed while the
+    worker was still starting (before the death signal was armed) is noticed here, and
+    the worker exits at once instead of living on under init.
+    """
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -133,6 +138,8 @@ def worker_init() -> None:
         libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
     except (OSError, AttributeError):  # not Linux: the parent terminates its workers
         pass
+    if parent is not None and os.getppid() != parent:
+        os._exit(1)
 
 
 def stop_pool(ex) -> None:
@@ -170,6 +177,7 @@ class LocalExecutor:
             max_workers=min(self.workers, len(tasks)),
             mp_context=mp.get_context("spawn"),
             initializer=worker_init,
+            initargs=(os.getpid(),),
         )
         try:
             futures = {ex.submit(_guarded, fn, task): key for key, task in tasks.items()}

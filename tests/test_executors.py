@@ -215,3 +215,50 @@ def test_progress_without_a_terminal_is_a_line_with_done_failures_and_eta():
     lines = buf.getvalue().splitlines()
     assert lines[-1].startswith("job: 3/3 done, 1 failed, 1 resumed, ETA")
     assert len(lines) == 3 and np.isfinite(len(lines))
+
+
+def _group_alive(pgid: int) -> list[int]:
+    """The pids of process group ``pgid`` still running (zombies excluded)."""
+    alive = []
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            fields = (d / "stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[2]) == pgid and fields[0] != "Z":
+            alive.append(int(d.name))
+    return alive
+
+
+@pytest.mark.parametrize(
+    "delay",
+    [pytest.param(None, id="while-workers-start"),
+     pytest.param(4.0, marks=pytest.mark.slow, id="mid-run")],
+)  # fmt: skip
+def test_no_process_outlives_sigkill_of_compare(tmp_path, delay):
+    """SIGKILL of `compare` (its main process only, what the OOM killer or `kill -9`
+    does), as soon as its first worker process exists (before the worker has armed its
+    parent-death signal) or in mid-run: within 20 s no process of its group is alive
+    (its pool's workers and multiprocessing's resource tracker lived on under init)."""
+    profs = _profiles(tmp_path, 4, seconds=6.0)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "atlas_mpc.cli", "compare", *map(str, profs), "--out",
+         str(tmp_path / "c"), "--workers", "2"],
+        env={**os.environ, "ATLAS_MPC_COMPILE": "0"}, start_new_session=True,
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    if delay is None:
+        deadline = time.monotonic() + 60.0
+        while len(_group_alive(proc.pid)) < 2 and time.monotonic() < deadline:
+            time.sleep(0.005)
+        assert len(_group_alive(proc.pid)) >= 2, "compare started no worker"
+    else:
+        time.sleep(delay)
+    proc.kill()
+    proc.wait(timeout=10)
+    deadline = time.monotonic() + 20.0
+    while _group_alive(proc.pid) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert _group_alive(proc.pid) == []

@@ -162,7 +162,8 @@ class _LocalPool:
     def __init__(self, workers: int) -> None:
         ctx = multiprocessing.get_context("spawn")
         self.pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
-                                           initializer=worker_init)  # fmt: skip
+                                           initializer=worker_init,
+                                           initargs=(os.getpid(),))  # fmt: skip
 
     def submit(self, *args):
         return self.pool.submit(evaluate, *args)
