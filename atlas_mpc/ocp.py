@@ -77,6 +77,7 @@ from atlas_mpc.perception import VestibularModel
 from atlas_mpc.platform import AtlasPlatform
 from atlas_mpc.platform.contact import normal_force_map, worst_case_params
 from atlas_mpc.platform.gantry import (
+    brake_stroke,
     braking_acceleration,
     double_integrator_step,
     recoverability,
@@ -490,7 +491,8 @@ def _limits(config: Config, stage: StageModel, constrained: bool) -> _Limits:
         mu_r=design.friction_coefficient * design.wheel_radius,
         normal_force_min=plat.normal_force_min, wheel_speed_max=plat.wheel_speed_max,
         tilt_rate_threshold=config.perception.tilt_rate_threshold, u_lo=u_lo, u_hi=u_hi,
-        x_lo=x_lo, x_hi=x_hi, stroke=stroke, a_brake=a_brake,
+        x_lo=x_lo, x_hi=x_hi, a_brake=a_brake,
+        stroke=None if stroke is None else brake_stroke(stroke, a_brake, mpc.control_period),
         translation_contact=bool(L.gantry and mpc.mass_uncertainty > 0),
     )  # fmt: skip
 

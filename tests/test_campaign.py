@@ -98,3 +98,26 @@ def test_no_plant_violation_under_hostile_references_and_faults(seed, qp_solver)
 @pytest.mark.parametrize("seed", range(3, 13))
 def test_no_plant_violation_campaign(seed, qp_solver):
     _case(seed, qp_solver, duration=12.0)
+
+
+@pytest.mark.parametrize("control_period", [0.25, 0.5])
+@pytest.mark.parametrize("seed", [2, 4])
+def test_lqr_keeps_the_stroke_at_long_control_periods(seed, control_period):
+    """The LQR through the last check, on 30 s hostile references at control periods up
+    to the longest allowed (0.5 s), with the plant's parameters drawn as above: the
+    gantry never leaves its stroke or its velocity limit (seeds 2 and 4 at 0.5 s left
+    the stroke by 29 and 46 mm before the held brake's last period was accounted for,
+    gantry.brake_stroke)."""
+    from atlas_mpc.jobs import closed_loop
+
+    rng = np.random.default_rng(seed)
+    cfg = fast_config(8, dt=control_period, control_period=control_period).replace(
+        "solver.compile", False,
+        "simulation.mass_scale", rng.uniform(0.8, 1.2),
+        "simulation.friction_scale", rng.uniform(0.8, 1.2),
+        "gantry.lag_time_constant", 0.02 * rng.uniform(0.7, 1.3),
+    )  # fmt: skip
+    prof = hostile_reference(rng, 30.0, control_period)
+    m = run_metrics(closed_loop(cfg, prof, "lqr"), cfg)
+    assert (m.stroke_violations, m.gantry_velocity_violations) == (0, 0)
+    assert m.peak_workspace_utilisation <= 1.0

@@ -337,3 +337,32 @@ def test_inspect_shows_the_gantry_and_its_contact_limit():
     assert list(s["gantry"]["stroke"]) == [1.0, 1.0, 0.5]
     assert s["contact_limited_horizontal_acceleration"] == pytest.approx(3.79, abs=0.01)
     assert "contact-limited horizontal acceleration" in format_summary(s)
+
+
+@pytest.mark.parametrize("period", [0.01, 0.05, 0.2, 0.5])
+def test_held_brake_stops_inside_the_stroke_from_every_recoverable_state(period):
+    """From states on the boundary of recoverability against brake_stroke(S, a_b, h),
+    the brake held for periods of h (brake_command, the double integrator integrated
+    exactly) comes to rest inside S; against S itself it overshoots by up to a_b h²/8
+    (the closed form of the last period's extra travel)."""
+    from atlas_mpc.platform.gantry import brake_command, brake_stroke, double_integrator_step
+
+    S, a_b = np.array([0.98]), np.array([2.138])
+    for limit, expect_inside in ((brake_stroke(S, a_b, period), True), (S, False)):
+        worst = -np.inf
+        for v0 in np.linspace(1e-3, 1.4, 400):
+            p, v = limit - v0**2 / (2 * a_b), np.array([v0])  # on the boundary
+            top = p.copy()
+            for _ in range(10_000):
+                a = brake_command(p, v, period, a_b)
+                if v[0] <= 1e-15:
+                    break
+                # the peak within a period: where v reaches 0 (a ZOH segment is a parabola)
+                t_stop = min(period, v[0] / -a[0]) if a[0] < 0 else period
+                top = np.maximum(top, p + v * t_stop + 0.5 * a * t_stop**2)
+                p, v = double_integrator_step(p, v, a, period)
+            worst = max(worst, float(top[0] - S[0]))
+        if expect_inside:
+            assert worst <= 1e-12, (period, worst)
+        else:
+            assert worst == pytest.approx(float(a_b[0]) * period**2 / 8, rel=0.02)

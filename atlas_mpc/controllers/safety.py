@@ -53,6 +53,7 @@ from atlas_mpc.platform.contact import (
 )
 from atlas_mpc.platform.gantry import (
     brake_command,
+    brake_stroke,
     braking_acceleration,
     double_integrator_step,
     lag_augmented,
@@ -138,10 +139,12 @@ class SafetyCheck:
         self._J_inv_T = np.linalg.inv(self.model.J.T)
         if self.gantry is not None:
             k = 1.0 - self.margin
-            self.stroke = k * self.gantry.stroke_G
             self.velocity_max = k * self.gantry.velocity_max_G
             self.acceleration_max = k * self.gantry.acceleration_max_G
             self.a_brake = k * braking_acceleration(self.gantry, self.params, self.model.geometry)
+            # the stroke recoverability is tested against: the held brake's last period
+            # travels farther than braking at a_brake (brake_stroke)
+            self.stroke = brake_stroke(k * self.gantry.stroke_G, self.a_brake, self.dt)
             N0, _, G_acc = normal_force_map(self.params, self.model.geometry)
             self._N0, self._G_acc = N0, G_acc
 

@@ -61,6 +61,20 @@ def recoverability(p: Any, v: Any, stroke: np.ndarray, a_brake: np.ndarray) -> A
     return B.vertcat(vv - 2 * ab * (S - p), -vv - 2 * ab * (S + p))
 
 
+def brake_stroke(stroke: np.ndarray, a_brake: np.ndarray, period: float) -> np.ndarray:
+    """The stroke the recoverability functions may use [m] when the brake is a command
+    held for a control period ``period`` [s] (:func:`brake_command`).
+
+    Braking at ``a_b`` for a whole period leaves ``v|v| − 2 a_b (S − p)`` unchanged, but
+    the brake's last period decelerates at ``|v|/T < a_b`` so as not to reverse, and
+    travels ``|v| T / 2`` where braking at ``a_b`` travels ``v² / (2 a_b)``. The
+    difference is largest at ``|v| = a_b T / 2``: ``a_b T² / 8``. Recoverability
+    against ``S − a_b T² / 8`` keeps the held brake inside ``S`` (docs/design.md §8);
+    at 100 Hz that is 27 µm, at 2 Hz 67 mm.
+    """
+    return np.asarray(stroke, float) - np.asarray(a_brake, float) * period**2 / 8.0
+
+
 def contact_limited_acceleration(
     p: PlatformParams, g: WheelGeometry, normal_force_min: float | None = None
 ) -> np.ndarray:
