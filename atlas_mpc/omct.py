@@ -68,6 +68,10 @@ ROW_GROUPS = {
 }
 #: The twelve test frequencies ω = 10^(k/5) rad/s, k = −5 … 6.
 DEFAULT_FREQUENCIES = tuple(10.0 ** (k / 5) for k in range(-5, 7))
+#: The frequencies a test point may have [rad/s]: at 0.01 rad/s one point is 42 min of
+#: simulated motion (four periods); far below, a point would run for days (1e-6 rad/s
+#: ran out of memory).
+FREQUENCY_RANGE = (0.01, 1000.0)
 #: Input amplitudes: angular rate [rad/s] (about 5.7°/s) and specific force [m/s²].
 AMPLITUDES = {"w": 0.1, "f": 0.5}
 #: Settling before the measurement, and the measured stretch: whole periods, at least
@@ -239,8 +243,11 @@ class OmctSettings:
         if not self.frequencies:
             raise AtlasMpcError("omct needs at least one frequency")
         for w in self.frequencies:
-            if not (isinstance(w, int | float) and math.isfinite(w) and w > 0):
-                raise AtlasMpcError(f"OMCT frequencies must be positive rad/s, got {w!r}")
+            lo, hi = FREQUENCY_RANGE
+            if not (isinstance(w, int | float) and math.isfinite(w) and lo <= w <= hi):
+                raise AtlasMpcError(
+                    f"OMCT frequencies must lie between {lo:g} and {hi:g} rad/s, got {w!r}"
+                )
         if isinstance(self.workers, bool) or not isinstance(self.workers, int) or self.workers < 1:
             raise AtlasMpcError(f"workers must be a positive integer (got {self.workers!r})")
 

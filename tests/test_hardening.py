@@ -842,3 +842,12 @@ def test_compare_and_batch_read_a_fifo_once(tmp_path, small_cfg):
         run = out / fifo.stem / "washout" if job is compare else out / fifo.stem
         recorded = json.loads((run / "run.json").read_text())["profile"]
         assert recorded["sha256"] == hashlib.sha256(src).hexdigest()
+
+
+def test_an_over_long_cell_names_the_file_and_line(tmp_path, capsys):
+    """A cell over csv's 131 072-character limit is bad input naming the file and line
+    (it was an internal error without either)."""
+    f = tmp_path / "long_cell.csv"
+    f.write_text("t,fx,fy,fz,wx,wy,wz\n0,0,0,9.8,0,0,0\n1," + "1" * 200_000 + ",0,9.8,0,0,0\n")
+    _refused(capsys, ["cue", str(f), "--controller", "washout", "--out", str(tmp_path / "o")],
+             "long_cell.csv, line 3", "200000 characters")  # fmt: skip

@@ -154,12 +154,19 @@ def test_omct_writes_table_json_figures_and_report(tmp_path):
     [
         (["--rows", "roll,barrel"], "barrel"),
         (["--frequencies", "1,1000"], "too fast"),
-        (["--frequencies", "1,-2"], "positive"),
+        (["--frequencies", "1,-2"], "between 0.01 and 1000 rad/s"),
+        (["--frequencies", "1e-6"], "between 0.01 and 1000 rad/s"),  # ran out of memory
+        (["--rows", ""], "empty list"),
+        (["--frequencies", ""], "empty list"),
     ],
 )
 def test_bad_omct_arguments_are_one_line_errors(tmp_path, capsys, args, needle):
-    """Unknown rows and impossible frequencies are refused before any work, in one line."""
-    code = main(["omct", "--controller", "washout", *args, "--out", str(tmp_path / "o")])
+    """Unknown rows, impossible frequencies and empty lists are refused before any work,
+    in one line (exit 2, from argparse for what it parses)."""
+    try:
+        code = main(["omct", "--controller", "washout", *args, "--out", str(tmp_path / "o")])
+    except SystemExit as exc:  # argparse's own refusal
+        code = exc.code
     err = capsys.readouterr().err
     assert code == 2 and needle in err and "Traceback" not in err
     assert not (tmp_path / "o").exists()

@@ -423,13 +423,29 @@ def read_table(path: str | Path, *, delimiter: str | None = None) -> Table:
         if header is None:
             if delimiter is None:
                 delimiter = _delimiter(line)
-            header = [c.strip() for c in next(csv.reader([line], delimiter=delimiter))]
+            header = [c.strip() for c in _cells(line, delimiter, p, lineno)]
             header_line = lineno
         else:
-            rows.append((lineno, next(csv.reader([line], delimiter=delimiter))))
+            rows.append((lineno, _cells(line, delimiter, p, lineno)))
     if header is None:
         raise ProfileError("no header row", file=str(p))
     return Table(str(p), header, header_line, rows, metadata, hashlib.sha256(raw).hexdigest())
+
+
+#: The longest cell a profile may hold [characters] (csv's own limit, named here).
+MAX_CELL_CHARS = 131_072
+
+
+def _cells(line: str, delimiter: str, path: Path, lineno: int) -> list[str]:
+    """One line's cells; a line csv cannot split (a cell over :data:`MAX_CELL_CHARS`, a
+    stray quote) is refused naming the file and line."""
+    try:
+        return next(csv.reader([line], delimiter=delimiter))
+    except csv.Error as exc:
+        longest = max((len(c) for c in line.split(delimiter)), default=0)
+        why = (f"a cell of {longest} characters (at most {MAX_CELL_CHARS})"
+               if longest > MAX_CELL_CHARS else f"not a CSV line ({exc})")  # fmt: skip
+        raise ProfileError(why, file=str(path), line=lineno) from None
 
 
 def _delimiter(header: str) -> str:
