@@ -256,3 +256,38 @@ def format_comparison(old: dict, new: dict) -> str:
             ratio = f"{b / a:9.2f}x" if a else f"{'-':>10}"
             lines.append(f"{preset:<10}{lab:<18}{a:12.4g}{b:12.4g}{ratio}")
     return "\n".join(lines)
+
+
+#: What each preset is, for the README's table.
+PRESET_LABELS = {
+    "ipopt": "ipopt (MUMPS, exact Hessian, warm start)",
+    "rti": "rti (one Gauss–Newton QP, condensed, {qp}, compiled QP data)",
+    DOMPC: "do-mpc (IPOPT, same problem)",
+}
+
+
+def markdown_table(data: dict) -> str:
+    """A recorded bench result (:func:`load_bench`) as the README's Markdown table:
+    per preset p50/p95/p99/max step time [ms], speed-up of the p50 over IPOPT, E; and
+    the real-time step's parts (medians)."""
+    lines = [
+        "| preset | p50 | p95 | p99 | max | speed-up (p50) | E |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    parts = []
+    for r in data["rows"]:
+        b = r.get("breakdown") or {}
+        label = PRESET_LABELS.get(r["preset"], r["preset"]).format(
+            qp=str(b.get("qp_solver", "daqp")).upper()
+        )
+        lines.append(
+            f"| {label} | {r['p50_ms']:.2f} | {r['p95_ms']:.2f} | {r['p99_ms']:.2f} | "
+            f"{r['max_ms']:.2f} | {r['speedup_p50']:.1f}× | {r['E']:.3f} |"
+        )
+        if b:
+            parts.append(
+                f"{r['preset']} step (median): QP data {b['qp_data_ms_p50']:.2f} ms, "
+                f"condensing {b['condense_ms_p50']:.2f} ms, QP solve "
+                f"{b['qp_solve_ms_p50']:.2f} ms, rest of the step {b['other_ms_p50']:.2f} ms."
+            )
+    return "\n".join([*lines, "", *parts])

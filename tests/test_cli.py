@@ -219,3 +219,16 @@ def test_exit_code_table_is_the_readmes():
     rows = {int(m[1]) for m in re.finditer(r"^\| (\d+) \| ", readme, flags=re.M)}
     assert {c for c, _ in EXIT_CODES} <= rows
     assert "exit codes: 0 done" in build_parser().format_help().replace("\n", " ")
+
+
+def test_readme_performance_table_is_generated_from_a_recorded_bench():
+    """The README's performance table is what scripts/generate_bench_table.py writes from
+    the recorded bench result it names (benchmarks/bench-*.json), not typed by hand."""
+    root = Path(__file__).resolve().parent.parent
+    sys.path.insert(0, str(root / "scripts"))
+    from generate_bench_table import BLOCK, table_block
+
+    readme = (root / "README.md").read_text(encoding="utf-8")
+    m = BLOCK.search(readme)
+    assert m is not None and (root / m["file"]).is_file()
+    assert m[0] == table_block(m["file"]), "stale: run python scripts/generate_bench_table.py"

@@ -279,3 +279,19 @@ def test_evaluate_refuses_a_bad_profile_as_bad_input(tmp_path, capsys):
     assert main(["evaluate", str(tmp_path / "missing.csv")]) == 2
     err = capsys.readouterr().err
     assert "missing.csv" in err and "invalid candidate" not in err
+
+
+def test_a_full_disk_during_tune_is_an_output_error(tmp_path, short_profile, monkeypatch):
+    """A write of the study failing with ENOSPC (a full disk) ends tune with an
+    OutputError naming the study and how to continue (it was an internal error)."""
+    import errno
+
+    from atlas_mpc.errors import OutputError
+    from atlas_mpc.tuning import study
+
+    def full(*_a, **_k):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(study, "write_trials_csv", full)
+    with pytest.raises(OutputError, match="No space left on device.*rerun the same command"):
+        study.tune(_settings(tmp_path / "s", short_profile, trials=1, workers=1, timeout_s=1e-9))

@@ -261,9 +261,17 @@ def tune(
             target = settings.trials
             if (settings.sampler or settings.space.sampler) == "grid":
                 target = _enqueue_grid(study, optuna, settings.space, target)
-            _sweep(study, optuna, settings, pool, out, finished, target, progress)
-            write_trials_csv(study, settings, out / "trials.csv")
-            return _finish(study, optuna, settings, out)
+            try:
+                _sweep(study, optuna, settings, pool, out, finished, target, progress)
+                write_trials_csv(study, settings, out / "trials.csv")
+                return _finish(study, optuna, settings, out)
+            except OSError as exc:  # a full disk, a removed directory: the journal holds
+                # every trial told so far, and rerunning the command continues from it
+                raise OutputError(
+                    f"writing the study failed ({exc.strerror or exc}); the trials finished "
+                    "so far are in its journal: free space and rerun the same command",
+                    path=str(out),
+                ) from None
     except BaseException:
         cancelled = True
         raise
