@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from atlas_mpc.config import SOLVERS, Config
+from atlas_mpc.controllers.mpc import STEP_PARTS
 from atlas_mpc.metrics import run_metrics
 from atlas_mpc.profiles import PROFILE_DIR, Profile, load_profile
 from atlas_mpc.simulation import simulate
@@ -87,6 +88,10 @@ def run_preset(config: Config, preset: str, profile_path=BENCH_PROFILE, progress
     prof = getattr(controller.solver, "profile", None)
     if prof is not None:  # the first call was the warm-up's
         prof = {k: v[-result.n_steps :] if v else v for k, v in prof.items()}
+        # the controller's own parts of a step (the warm-up's estimator and preview
+        # calls left out likewise)
+        prof.update({f"{k}_s": list(v)[-result.n_steps :]
+                     for k, v in controller.step_parts.items()})  # fmt: skip
     return run_metrics(result, cfg), result.step_time_ms, setup, prof
 
 
@@ -124,6 +129,9 @@ def bench(
                 "other_ms_p50": float(np.median(st - data_ms - cond_ms - qp_ms)),
                 "qp_iterations_p50": float(np.median(prof["qp_iterations"])),
             }
+            for part in STEP_PARTS:
+                if prof.get(f"{part}_s"):
+                    breakdown[f"{part}_ms_p50"] = 1e3 * float(np.median(prof[f"{part}_s"]))
             if prof.get("qp_rows"):
                 breakdown["qp_rows_p50"] = float(np.median(prof["qp_rows"]))
                 breakdown["qp_rows_max"] = float(np.max(prof["qp_rows"]))
@@ -188,6 +196,7 @@ def format_bench(out: dict) -> str:
                 f"{r.preset} step (median): QP data {b['qp_data_ms_p50']:.2f} ms, {cond}QP "
                 f"solve {b['qp_solve_ms_p50']:.2f} ms ({b['qp_iterations_p50']:.0f} "
                 f"{b['qp_solver']} iterations), rest of the step {b['other_ms_p50']:.2f} ms"
+                + _rest_parts(b)
             )
             if "qp_rows_p50" in b:
                 lines.append(
@@ -198,11 +207,20 @@ def format_bench(out: dict) -> str:
     return "\n".join(lines)
 
 
+def _rest_parts(b: dict) -> str:
+    """The controller's parts of the rest of a step (medians), where recorded."""
+    parts = [f"{p} {b[f'{p}_ms_p50']:.3f}" for p in STEP_PARTS
+             if p != "solve" and f"{p}_ms_p50" in b]  # fmt: skip
+    return f" (of which {', '.join(parts)} ms)" if parts else ""
+
+
 #: The per-step figures compared side by side, with their labels.
 COMPARED = (("p50_ms", "p50"), ("p95_ms", "p95"), ("p99_ms", "p99"), ("max_ms", "max"),
             ("E", "E"))  # fmt: skip
 BREAKDOWN = (("qp_data_ms_p50", "QP data"), ("condense_ms_p50", "condensing"),
-             ("qp_solve_ms_p50", "QP solve"), ("other_ms_p50", "rest of the step"))  # fmt: skip
+             ("qp_solve_ms_p50", "QP solve"), ("other_ms_p50", "rest of the step"),
+             ("estimator_ms_p50", "estimator"), ("preview_ms_p50", "preview"),
+             ("shift_ms_p50", "shift"), ("safety_ms_p50", "safety layer"))  # fmt: skip
 
 
 def bench_json(out: dict) -> dict:
@@ -288,6 +306,7 @@ def markdown_table(data: dict) -> str:
             parts.append(
                 f"{r['preset']} step (median): QP data {b['qp_data_ms_p50']:.2f} ms, "
                 f"condensing {b['condense_ms_p50']:.2f} ms, QP solve "
-                f"{b['qp_solve_ms_p50']:.2f} ms, rest of the step {b['other_ms_p50']:.2f} ms."
+                f"{b['qp_solve_ms_p50']:.2f} ms, rest of the step {b['other_ms_p50']:.2f} ms"
+                f"{_rest_parts(b)}."
             )
     return "\n".join([*lines, "", *parts])

@@ -297,5 +297,9 @@ def test_bench_reports_every_preset(monkeypatch):
     b = rows["rti"].breakdown
     assert b["qp_solver"] == "daqp" and b["condense_ms_p50"] > 0 and b["qp_solve_ms_p50"] > 0
     assert rows["rti"].p50_ms <= rows["rti"].p99_ms <= rows["rti"].max_ms
+    # the controller's own parts, each timed, together within the rest of the step
+    parts = [b[f"{k}_ms_p50"] for k in ("estimator", "preview", "shift", "safety")]
+    assert all(0 < x for x in parts) and sum(parts) <= b["other_ms_p50"] * 1.5
     text = B.format_bench(out)
     assert "ipopt" in text and "QP solve" in text and "condensing" in text
+    assert "estimator" in text and "safety" in text

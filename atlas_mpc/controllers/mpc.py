@@ -22,6 +22,7 @@ Per step ``k``:
 from __future__ import annotations
 
 import time
+from collections import deque
 
 import numpy as np
 
@@ -161,6 +162,12 @@ class PerceivedReference:
         return y, u_seq[:, 3:6].copy()
 
 
+#: The parts of a step timed in :attr:`MpcController.step_parts`.
+STEP_PARTS = ("estimator", "preview", "solve", "shift", "safety")
+#: Steps whose part times are kept (a bounded memory for long live runs).
+STEP_PARTS_KEPT = 100_000
+
+
 class MpcController:
     """Model-predictive motion-cueing controller (see :mod:`atlas_mpc.ocp`).
 
@@ -199,6 +206,12 @@ class MpcController:
         self._t_nodes = self.problem.stage.dt * self.problem.node_periods  # [s]
         # the estimator's vestibular input, evaluated in place every step
         self._vestibular_input = BufferedFunction(self.problem.stage.vestibular_input)
+        #: wall time [s] of each part of the last STEP_PARTS_KEPT steps (STEP_PARTS):
+        #: the estimator, the preview (window perceived, trust, parameters packed), the
+        #: solve, the shift of the warm start and the last check
+        self.step_parts: dict[str, deque[float]] = {
+            k: deque(maxlen=STEP_PARTS_KEPT) for k in STEP_PARTS
+        }
         self.reset(PlatformState())
 
     def _trust(self, known: bool, steady_age: float) -> np.ndarray:
@@ -305,10 +318,14 @@ class MpcController:
     ) -> tuple[np.ndarray, np.ndarray]:
         """The NLP's initial state and parameter vector for this step: the estimator
         advanced, the window perceived, its trust and the measured gantry acceleration."""
+        ta = time.perf_counter()
         x0 = self.state_vector(state)
+        tb = time.perf_counter()
+        self.step_parts["estimator"].append(tb - ta)
         y_ref, w_ref = self.reference.window(window)
         trust = self._trust(window.known, self.reference.steady_age)
         p = self.problem.pack_parameters(x0, y_ref, w_ref, a_start=state.a_G, confidence=trust)
+        self.step_parts["preview"].append(time.perf_counter() - tb)
         return x0, p
 
     def step(self, state: PlatformState, window: ReferenceWindow) -> ControlStep:
@@ -324,7 +341,9 @@ class MpcController:
         else:
             w0 = self._w.copy()
             w0[pr.x_index[0]] = p[pr.parameters["x0"]]  # the packed (scaled) initial state
+        ts = time.perf_counter()
         res = self._solve(p, w0)
+        self.step_parts["solve"].append(time.perf_counter() - ts)
         self.last_solution = res
         # the budget is the wall clock of the step so far, not the solver's own report;
         # the first step is the start-up solve (not under the real-time budget)
@@ -341,9 +360,13 @@ class MpcController:
         if usable:
             self._plan, self._plan_age = (taus, accels), 0
             self._failures = 0
+            tc = time.perf_counter()
             self._w, self._lam_g, self._lam_w = pr.shift(res.w), res.lam_g, res.lam_w
+            self.step_parts["shift"].append(time.perf_counter() - tc)
             self._started = True
+            tc = time.perf_counter()
             safe = self.safety.check(state, taus[0], accels[0])
+            self.step_parts["safety"].append(time.perf_counter() - tc)
         else:
             safe = self._fallback(x0, state)
             if over_budget:
