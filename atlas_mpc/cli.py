@@ -399,6 +399,7 @@ def _cmd_tune(args: argparse.Namespace) -> int:
         trials=args.trials,
         workers=args.workers,
         scheduler=args.scheduler,
+        dask=args.dask,
         seed=args.seed,
         sampler=args.sampler,
         rule=args.rule,
@@ -622,8 +623,7 @@ def _tune_parsers(sub) -> None:
     p.add_argument("--profiles", required=True, nargs="+", help="profiles every trial runs")
     p.add_argument("--out", required=True, metavar="DIR", help="study directory (resumable)")
     p.add_argument("--trials", type=_positive_int, default=40, help="trials to evaluate in total")
-    p.add_argument("--workers", type=_positive_int, default=2, help="trials in parallel")
-    p.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler, tcp://HOST:PORT")
+    _executor_options(p)  # --workers trials in parallel locally, --dask N, --scheduler
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--sampler", choices=SAMPLERS, help="default: the space file's (nsga2)")
     p.add_argument("--rule", choices=RULES, default="min-E", help="trade-off for best.toml")

@@ -403,3 +403,93 @@ def write_files(root: Path, files: Mapping[str, bytes]) -> None:
             raise AtlasMpcError(f"a task returned a file outside its directory: {rel!r}")
         p.parent.mkdir(parents=True, exist_ok=True)
         p.write_bytes(data)
+
+
+# ---------------------------------------------------------------------------
+# Pools of single tasks (tune's ask/tell loop: a bounded number in flight)
+# ---------------------------------------------------------------------------
+
+
+class LocalPool:
+    """``workers`` spawned processes taking one task at a time (:meth:`submit`), that
+    die with this process (SIGKILL included) and leave Ctrl-C to it, as
+    :class:`LocalExecutor`'s."""
+
+    def __init__(self, workers: int) -> None:
+        import concurrent.futures as cf
+        import multiprocessing as mp
+
+        self.pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
+                                           initializer=worker_init,
+                                           initargs=(os.getpid(),))  # fmt: skip
+
+    def submit(self, fn: Callable, *args):
+        return self.pool.submit(fn, *args)
+
+    def wait(self, futures):
+        """The futures of ``futures`` done once at least one is."""
+        import concurrent.futures as cf
+
+        done, _ = cf.wait(futures, return_when=cf.FIRST_COMPLETED)
+        return done
+
+    def close(self, cancel: bool) -> None:
+        if cancel:
+            stop_pool(self.pool)
+        else:
+            self.pool.shutdown(wait=True)
+
+
+class DaskPool:
+    """One task at a time on dask.distributed: the cluster at ``scheduler`` (an address,
+    or a Client a caller owns), or a LocalCluster of ``n_workers`` processes started
+    here and stopped by :meth:`close`. A worker that dies has its task retried
+    (:data:`DASK_RETRIES`)."""
+
+    def __init__(self, scheduler=None, n_workers: int | None = None) -> None:
+        try:
+            from distributed import LocalCluster
+        except ImportError as exc:  # pragma: no cover - in the dev and tuning extras
+            raise ImportError("--dask/--scheduler need dask.distributed: "
+                              "pip install -e '.[tuning]'") from exc  # fmt: skip
+        self.cluster = None
+        self.own = scheduler is None or isinstance(scheduler, str)
+        if scheduler is None:
+            self.cluster = LocalCluster(n_workers=n_workers or 2, threads_per_worker=1,
+                                        processes=True, dashboard_address=None)  # fmt: skip
+            from distributed import Client
+
+            self.client = Client(self.cluster)
+        elif isinstance(scheduler, str):
+            self.client = connect(scheduler)
+        else:
+            self.client = scheduler
+
+    def submit(self, fn: Callable, *args):
+        return self.client.submit(fn, *args, pure=False, retries=DASK_RETRIES)
+
+    def wait(self, futures):
+        from distributed import wait
+
+        return wait(list(futures), return_when="FIRST_COMPLETED").done
+
+    def close(self, cancel: bool) -> None:
+        if cancel and not self.own:
+            return
+        if self.own:
+            self.client.close()
+        if self.cluster is not None:
+            self.cluster.close()
+
+
+def task_pool(workers: int = 2, scheduler=None, dask: int | None = None):
+    """The pool the options name, as :func:`executor` does for batches: ``scheduler``
+    (an existing cluster), ``dask`` (a LocalCluster of that many workers) or
+    ``workers`` local processes."""
+    if scheduler is not None and dask is not None:
+        raise AtlasMpcError("give --scheduler or --dask, not both")
+    if dask is not None and (isinstance(dask, bool) or not isinstance(dask, int) or dask < 1):
+        raise AtlasMpcError(f"--dask must be a positive number of workers (got {dask!r})")
+    if scheduler is None and dask is None:
+        return LocalPool(workers)
+    return DaskPool(scheduler, dask)

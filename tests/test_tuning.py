@@ -140,7 +140,8 @@ def _key(rows):
 @pytest.mark.slow
 def test_local_and_dask_sweeps_agree(tmp_path, short_profile):
     """A 4-trial sweep gives the same trials (parameters, E, skid utilisation) in local
-    worker processes and on an in-process Dask LocalCluster, for the same seed."""
+    worker processes, on an in-process Dask LocalCluster and on the LocalCluster of
+    worker processes tune starts itself (--dask 2), for the same seed."""
     distributed = pytest.importorskip("distributed")
     from atlas_mpc.tuning.study import tune
 
@@ -148,8 +149,10 @@ def test_local_and_dask_sweeps_agree(tmp_path, short_profile):
     with distributed.LocalCluster(n_workers=2, processes=False, dashboard_address=None) as lc:
         with distributed.Client(lc) as client:
             dask = tune(_settings(tmp_path / "dask", short_profile, scheduler=client))
-    assert local.n_ok == dask.n_ok == 4
+    own = tune(_settings(tmp_path / "own", short_profile, dask=2))
+    assert local.n_ok == dask.n_ok == own.n_ok == 4
     assert _key(_rows(local.trials_csv)) == _key(_rows(dask.trials_csv))
+    assert _key(_rows(local.trials_csv)) == _key(_rows(own.trials_csv))
     # best.toml is a configuration cue accepts, holding the chosen trial's values
     cfg = load_config(local.best_toml, base=fast_config(6))
     for name, v in local.best["params"].items():
@@ -194,8 +197,10 @@ def test_failed_trials_are_recorded_not_raised(tmp_path, short_profile):
     assert all(r["status"] == "failed" and "timeout" in r["reason"] for r in rows)
     space = tmp_path / "space.toml"
     space.write_text('[parameters."mpc.weight_tilt_rate"]\nlow = 10.0\nhigh = 100.0\n')
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("[mpc]\nhorizon_steps = 6\n")
     argv = ["tune", "--space", str(space), "--profiles", short_profile, "--out",
-            str(tmp_path / "cli"), "--trials", "1", "--workers", "1",
+            str(tmp_path / "cli"), "--trials", "1", "--workers", "1", "--config", str(cfg),
             "--timeout", "1e-9"]  # fmt: skip
     assert main(argv) == 1
 

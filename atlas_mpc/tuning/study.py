@@ -9,12 +9,10 @@ have been evaluated. ``DIR/trials.csv`` is rewritten after every trial.
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import csv
 import itertools
 import json
 import math
-import multiprocessing
 import os
 import tempfile
 import time
@@ -28,7 +26,7 @@ import numpy as np
 
 from atlas_mpc.config import Config
 from atlas_mpc.errors import ConfigError, OutputError, ProfileError
-from atlas_mpc.executors import check_scheduler_address, connect, stop_pool, worker_init
+from atlas_mpc.executors import check_scheduler_address, task_pool
 from atlas_mpc.outputs import check_output_dir
 from atlas_mpc.tuning.pareto import RULES, choose, pareto_front
 from atlas_mpc.tuning.space import SAMPLERS, SearchSpace, apply
@@ -64,6 +62,7 @@ class TuneSettings:
     trials: int = 40
     workers: int = 2
     scheduler: str | None = None  # tcp://HOST:PORT, or a dask Client for tests
+    dask: int | None = None  # a LocalCluster of this many workers, started by tune
     seed: int = 0
     sampler: str | None = None  # default: the space file's
     rule: str = "min-E"
@@ -99,6 +98,14 @@ class TuneSettings:
             raise ConfigError(f"must be one of {SAMPLERS}", field="sampler", value=self.sampler)
         if isinstance(self.scheduler, str):
             check_scheduler_address(self.scheduler)
+        if self.dask is not None and (
+            self.scheduler is not None
+            or isinstance(self.dask, bool)
+            or not isinstance(self.dask, int)
+            or self.dask < 1
+        ):
+            raise ConfigError("must be a positive number of workers, without --scheduler",
+                              field="dask (--dask)", value=self.dask)  # fmt: skip
 
     def signature(self) -> str:
         return json.dumps(
@@ -155,54 +162,6 @@ def _distributions(optuna, space: SearchSpace) -> dict:
     return d
 
 
-class _LocalPool:
-    """Trials in spawned processes that die with this one (SIGKILL included) and leave
-    Ctrl-C to it, as every local pool of the project's (:mod:`atlas_mpc.executors`)."""
-
-    def __init__(self, workers: int) -> None:
-        ctx = multiprocessing.get_context("spawn")
-        self.pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
-                                           initializer=worker_init,
-                                           initargs=(os.getpid(),))  # fmt: skip
-
-    def submit(self, *args):
-        return self.pool.submit(evaluate, *args)
-
-    def wait(self, futures):
-        done, _ = cf.wait(futures, return_when=cf.FIRST_COMPLETED)
-        return done
-
-    def close(self, cancel: bool) -> None:
-        if cancel:
-            stop_pool(self.pool)
-        else:
-            self.pool.shutdown(wait=True)
-
-
-class _DaskPool:
-    def __init__(self, scheduler) -> None:
-        try:
-            import distributed  # noqa: F401
-        except ImportError as exc:  # pragma: no cover
-            raise ImportError(
-                "--scheduler needs dask.distributed: pip install -e '.[tuning]'"
-            ) from exc
-        self.own = isinstance(scheduler, str)
-        self.client = connect(scheduler) if self.own else scheduler
-
-    def submit(self, *args):
-        return self.client.submit(evaluate, *args, pure=False)
-
-    def wait(self, futures):
-        from distributed import wait
-
-        return wait(list(futures), return_when="FIRST_COMPLETED").done
-
-    def close(self, cancel: bool) -> None:
-        if self.own:
-            self.client.close()
-
-
 def _evaluated(study, optuna) -> list:
     done = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.FAIL)
     return [
@@ -247,11 +206,8 @@ def tune(
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise OutputError(f"cannot create it: {exc.strerror}", path=str(out)) from None
-    pool = (  # connected before the study is touched: an unreachable scheduler leaves none
-        _DaskPool(settings.scheduler)
-        if settings.scheduler is not None
-        else _LocalPool(max(1, settings.workers))
-    )
+    # connected before the study is touched: an unreachable scheduler leaves none
+    pool = task_pool(settings.workers, settings.scheduler, settings.dask)
     cancelled = False
     try:
         with _study_lock(out):
@@ -375,14 +331,16 @@ def _sweep(study, optuna, settings: TuneSettings, pool, out: Path, finished: int
     dists = _distributions(optuna, settings.space)
     base = settings.base.to_dict()
     profiles = [str(p) for p in settings.profiles]
-    slots = max(1, settings.workers)
+    slots = settings.dask or settings.workers
     in_flight: dict = {}
     t_start = time.perf_counter()
     n_new = 0
     while finished + len(in_flight) < target or in_flight:
         while finished + len(in_flight) < target and len(in_flight) < slots:
             trial = study.ask(dists)
-            in_flight[pool.submit(trial.params, base, profiles, settings.timeout_s)] = trial
+            in_flight[pool.submit(evaluate, trial.params, base, profiles, settings.timeout_s)] = (
+                trial
+            )
         for fut in pool.wait(in_flight):
             trial = in_flight.pop(fut)
             try:
