@@ -298,5 +298,5 @@ def test_a_full_disk_during_tune_is_an_output_error(tmp_path, short_profile, mon
         raise OSError(errno.ENOSPC, "No space left on device")
 
     monkeypatch.setattr(study, "write_trials_csv", full)
-    with pytest.raises(OutputError, match="No space left on device.*rerun the same command"):
+    with pytest.raises(OutputError, match=r"No space left on device.*rerun the same command"):
         study.tune(_settings(tmp_path / "s", short_profile, trials=1, workers=1, timeout_s=1e-9))
