@@ -100,8 +100,13 @@ def test_no_plant_violation_campaign(seed, qp_solver):
     _case(seed, qp_solver, duration=12.0)
 
 
-@pytest.mark.parametrize("control_period", [0.25, 0.5])
-@pytest.mark.parametrize("seed", [2, 4])
+@pytest.mark.parametrize(
+    "seed,control_period",
+    [(2, 0.5),
+     pytest.param(4, 0.5, marks=pytest.mark.slow),
+     pytest.param(2, 0.25, marks=pytest.mark.slow),
+     pytest.param(4, 0.25, marks=pytest.mark.slow)],
+)  # fmt: skip
 def test_lqr_keeps_the_stroke_at_long_control_periods(seed, control_period):
     """The LQR through the last check, on 30 s hostile references at control periods up
     to the longest allowed (0.5 s), with the plant's parameters drawn as above: the
