@@ -341,7 +341,6 @@ def _cmd_profiles(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-
     from atlas_mpc.bench import (
         BENCH_PROFILE,
         bench,
@@ -351,6 +350,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         load_bench,
     )
     from atlas_mpc.config import load_config
+    from atlas_mpc.outputs import dumps_json
 
     recorded = load_bench(args.compare_to) if args.compare_to else None  # before the work
     if args.save and Path(args.save).exists() and not args.force:
@@ -363,15 +363,12 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     )
     data = bench_json(out)
     if args.save:
-        from atlas_mpc.outputs import dumps_json
-
-        path = Path(args.save)
-        if path.exists() and not args.force:
-            raise AtlasMpcError(f"{path}: exists (use --force to replace it)")
-        path.write_text(dumps_json(data), encoding="utf-8")
+        try:  # "x": a file that appeared while the bench ran is not replaced either
+            with open(args.save, "w" if args.force else "x", encoding="utf-8") as fh:
+                fh.write(dumps_json(data))
+        except FileExistsError:
+            raise AtlasMpcError(f"{args.save}: exists (use --force to replace it)") from None
     if args.json:
-        from atlas_mpc.outputs import dumps_json
-
         print(dumps_json(data), end="")
     else:
         print(format_bench(out))

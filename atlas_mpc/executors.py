@@ -142,6 +142,16 @@ def worker_init(parent: int | None = None) -> None:
         os._exit(1)
 
 
+def process_pool(workers: int):
+    """``workers`` spawned processes that die with this one (SIGKILL included, see
+    :func:`worker_init`) and leave Ctrl-C to it: every local pool of the project's."""
+    import concurrent.futures as cf
+    import multiprocessing as mp
+
+    return cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
+                                  initializer=worker_init, initargs=(os.getpid(),))  # fmt: skip
+
+
 def stop_pool(ex) -> None:
     """Cancel pending work and terminate the pool's processes at once."""
     procs = list(getattr(ex, "_processes", {}).values())
@@ -167,18 +177,12 @@ class LocalExecutor:
 
     def run(self, fn: Callable, tasks: Mapping[str, Any]) -> Iterator[tuple[str, Any]]:
         import concurrent.futures as cf
-        import multiprocessing as mp
 
         if self.workers == 1 or len(tasks) <= 1:
             for key, task in tasks.items():
                 yield key, _guarded(fn, task)
             return
-        ex = cf.ProcessPoolExecutor(
-            max_workers=min(self.workers, len(tasks)),
-            mp_context=mp.get_context("spawn"),
-            initializer=worker_init,
-            initargs=(os.getpid(),),
-        )
+        ex = process_pool(min(self.workers, len(tasks)))
         try:
             futures = {ex.submit(_guarded, fn, task): key for key, task in tasks.items()}
             for fut in cf.as_completed(futures):
@@ -190,27 +194,30 @@ class LocalExecutor:
 
 
 class DaskExecutor:
-    """Tasks on dask.distributed: ``scheduler`` (``tcp://HOST:PORT``) of an existing
-    cluster, or ``n_workers`` processes of a ``LocalCluster`` started here (one thread
-    each) and stopped by :meth:`close`. A worker that dies mid-task has its task retried
-    (:data:`DASK_RETRIES`)."""
+    """Tasks on dask.distributed: ``scheduler`` (``tcp://HOST:PORT``, or a Client a
+    caller owns and closes) of an existing cluster, or ``n_workers`` processes of a
+    ``LocalCluster`` started here (one thread each) and stopped by :meth:`close`. A
+    worker that dies mid-task has its task retried (:data:`DASK_RETRIES`)."""
 
     name = "dask"
 
-    def __init__(self, scheduler: str | None = None, n_workers: int | None = None) -> None:
+    def __init__(self, scheduler=None, n_workers: int | None = None) -> None:
         try:
             from distributed import Client, LocalCluster
         except ImportError as exc:  # pragma: no cover - in the dev and tuning extras
             raise ImportError("--dask/--scheduler need dask.distributed: "
                               "pip install -e '.[tuning]'") from exc  # fmt: skip
         self.cluster = None
+        self.own = scheduler is None or isinstance(scheduler, str)
         if scheduler is None:
             n = n_workers or 2
             self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                         dashboard_address=None)  # fmt: skip
             self.client = Client(self.cluster)
-        else:
+        elif isinstance(scheduler, str):
             self.client = connect(scheduler)
+        else:
+            self.client = scheduler
 
     def run(self, fn: Callable, tasks: Mapping[str, Any]) -> Iterator[tuple[str, Any]]:
         from distributed import as_completed
@@ -229,22 +236,29 @@ class DaskExecutor:
             raise
 
     def close(self) -> None:
-        self.client.close()
+        if self.own:
+            self.client.close()
         if self.cluster is not None:
             self.cluster.close()
+
+
+def check_placement(scheduler, dask: int | None) -> None:
+    """``--scheduler`` and ``--dask`` are not both given, and ``--dask`` is a positive
+    number of workers."""
+    if scheduler is not None and dask is not None:
+        raise AtlasMpcError("give --scheduler or --dask, not both")
+    if dask is not None and (isinstance(dask, bool) or not isinstance(dask, int) or dask < 1):
+        raise AtlasMpcError(f"--dask must be a positive number of workers (got {dask!r})")
 
 
 @contextlib.contextmanager
 def executor(workers: int = 2, scheduler: str | None = None, dask: int | None = None):
     """The executor the options name: ``scheduler`` (an existing dask cluster), ``dask``
     (a LocalCluster of that many workers) or ``workers`` local processes."""
-    if scheduler is not None and dask is not None:
-        raise AtlasMpcError("give --scheduler or --dask, not both")
+    check_placement(scheduler, dask)
     if scheduler is None and dask is None:
         yield LocalExecutor(workers)
         return
-    if dask is not None and (isinstance(dask, bool) or not isinstance(dask, int) or dask < 1):
-        raise AtlasMpcError(f"--dask must be a positive number of workers (got {dask!r})")
     ex = DaskExecutor(scheduler, dask)
     try:
         yield ex
@@ -411,17 +425,10 @@ def write_files(root: Path, files: Mapping[str, bytes]) -> None:
 
 
 class LocalPool:
-    """``workers`` spawned processes taking one task at a time (:meth:`submit`), that
-    die with this process (SIGKILL included) and leave Ctrl-C to it, as
-    :class:`LocalExecutor`'s."""
+    """``workers`` local processes (:func:`process_pool`) taking one task at a time."""
 
     def __init__(self, workers: int) -> None:
-        import concurrent.futures as cf
-        import multiprocessing as mp
-
-        self.pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
-                                           initializer=worker_init,
-                                           initargs=(os.getpid(),))  # fmt: skip
+        self.pool = process_pool(workers)
 
     def submit(self, fn: Callable, *args):
         return self.pool.submit(fn, *args)
@@ -440,30 +447,8 @@ class LocalPool:
             self.pool.shutdown(wait=True)
 
 
-class DaskPool:
-    """One task at a time on dask.distributed: the cluster at ``scheduler`` (an address,
-    or a Client a caller owns), or a LocalCluster of ``n_workers`` processes started
-    here and stopped by :meth:`close`. A worker that dies has its task retried
-    (:data:`DASK_RETRIES`)."""
-
-    def __init__(self, scheduler=None, n_workers: int | None = None) -> None:
-        try:
-            from distributed import LocalCluster
-        except ImportError as exc:  # pragma: no cover - in the dev and tuning extras
-            raise ImportError("--dask/--scheduler need dask.distributed: "
-                              "pip install -e '.[tuning]'") from exc  # fmt: skip
-        self.cluster = None
-        self.own = scheduler is None or isinstance(scheduler, str)
-        if scheduler is None:
-            self.cluster = LocalCluster(n_workers=n_workers or 2, threads_per_worker=1,
-                                        processes=True, dashboard_address=None)  # fmt: skip
-            from distributed import Client
-
-            self.client = Client(self.cluster)
-        elif isinstance(scheduler, str):
-            self.client = connect(scheduler)
-        else:
-            self.client = scheduler
+class DaskPool(DaskExecutor):
+    """One task at a time on dask.distributed, where :class:`DaskExecutor` places them."""
 
     def submit(self, fn: Callable, *args):
         return self.client.submit(fn, *args, pure=False, retries=DASK_RETRIES)
@@ -473,23 +458,15 @@ class DaskPool:
 
         return wait(list(futures), return_when="FIRST_COMPLETED").done
 
-    def close(self, cancel: bool) -> None:
-        if cancel and not self.own:
-            return
-        if self.own:
-            self.client.close()
-        if self.cluster is not None:
-            self.cluster.close()
+    def close(self, cancel: bool = False) -> None:
+        super().close()
 
 
 def task_pool(workers: int = 2, scheduler=None, dask: int | None = None):
     """The pool the options name, as :func:`executor` does for batches: ``scheduler``
     (an existing cluster), ``dask`` (a LocalCluster of that many workers) or
     ``workers`` local processes."""
-    if scheduler is not None and dask is not None:
-        raise AtlasMpcError("give --scheduler or --dask, not both")
-    if dask is not None and (isinstance(dask, bool) or not isinstance(dask, int) or dask < 1):
-        raise AtlasMpcError(f"--dask must be a positive number of workers (got {dask!r})")
+    check_placement(scheduler, dask)
     if scheduler is None and dask is None:
         return LocalPool(workers)
     return DaskPool(scheduler, dask)

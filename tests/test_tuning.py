@@ -300,3 +300,15 @@ def test_a_full_disk_during_tune_is_an_output_error(tmp_path, short_profile, mon
     monkeypatch.setattr(study, "write_trials_csv", full)
     with pytest.raises(OutputError, match=r"No space left on device.*rerun the same command"):
         study.tune(_settings(tmp_path / "s", short_profile, trials=1, workers=1, timeout_s=1e-9))
+
+
+@pytest.mark.slow
+def test_an_unreachable_scheduler_leaves_no_study(tmp_path, short_profile):
+    """A --scheduler nobody answers is refused (after the connect timeout) before the
+    study directory is made."""
+    from atlas_mpc.errors import AtlasMpcError
+    from atlas_mpc.tuning.study import tune
+
+    with pytest.raises(AtlasMpcError, match="cannot reach the dask scheduler"):
+        tune(_settings(tmp_path / "s", short_profile, scheduler="tcp://127.0.0.1:9"))
+    assert not (tmp_path / "s").exists()

@@ -26,7 +26,7 @@ import numpy as np
 
 from atlas_mpc.config import Config
 from atlas_mpc.errors import ConfigError, OutputError, ProfileError
-from atlas_mpc.executors import check_scheduler_address, task_pool
+from atlas_mpc.executors import check_placement, check_scheduler_address, task_pool
 from atlas_mpc.outputs import check_output_dir
 from atlas_mpc.tuning.pareto import RULES, choose, pareto_front
 from atlas_mpc.tuning.space import SAMPLERS, SearchSpace, apply
@@ -98,14 +98,7 @@ class TuneSettings:
             raise ConfigError(f"must be one of {SAMPLERS}", field="sampler", value=self.sampler)
         if isinstance(self.scheduler, str):
             check_scheduler_address(self.scheduler)
-        if self.dask is not None and (
-            self.scheduler is not None
-            or isinstance(self.dask, bool)
-            or not isinstance(self.dask, int)
-            or self.dask < 1
-        ):
-            raise ConfigError("must be a positive number of workers, without --scheduler",
-                              field="dask (--dask)", value=self.dask)  # fmt: skip
+        check_placement(self.scheduler, self.dask)
 
     def signature(self) -> str:
         return json.dumps(
@@ -202,14 +195,14 @@ def tune(
     out = check_output_dir(
         settings.out_dir, force=True, is_previous=is_study_dir, kind="tuning study"
     )
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise OutputError(f"cannot create it: {exc.strerror}", path=str(out)) from None
     # connected before the study is touched: an unreachable scheduler leaves none
     pool = task_pool(settings.workers, settings.scheduler, settings.dask)
     cancelled = False
     try:
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise OutputError(f"cannot create it: {exc.strerror}", path=str(out)) from None
         with _study_lock(out):
             study = _open_study(optuna, settings, out)
             finished = len(_evaluated(study, optuna))
@@ -338,9 +331,8 @@ def _sweep(study, optuna, settings: TuneSettings, pool, out: Path, finished: int
     while finished + len(in_flight) < target or in_flight:
         while finished + len(in_flight) < target and len(in_flight) < slots:
             trial = study.ask(dists)
-            in_flight[pool.submit(evaluate, trial.params, base, profiles, settings.timeout_s)] = (
-                trial
-            )
+            fut = pool.submit(evaluate, trial.params, base, profiles, settings.timeout_s)
+            in_flight[fut] = trial
         for fut in pool.wait(in_flight):
             trial = in_flight.pop(fut)
             try:
