@@ -55,6 +55,7 @@ _API = {
     "RunMetrics": "atlas_mpc.metrics",
     "FalseCues": "atlas_mpc.metrics",
     "frequency_responses": "atlas_mpc.omct",
+    "washout_response": "atlas_mpc.omct",
     "batch": "atlas_mpc.jobs",
 }
 

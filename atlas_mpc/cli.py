@@ -111,6 +111,14 @@ def _e_cell(E: float, optimum: float | None) -> str:
     return f"{E:.3f} ({100 * (E / optimum - 1):+.1f} %)"
 
 
+#: How the optimum's run was made (``run.json``'s ``playback``), in the summary line.
+_PLAYBACK = {
+    "lqr": "the plan played back with LQR tracking",
+    "mpc": "the plan played back with MPC tracking",
+    "warm_start": "the warm start (the plan's playbacks were no better)",
+}
+
+
 def _cmd_optimise(args: argparse.Namespace) -> int:
     from atlas_mpc.config import load_config
     from atlas_mpc.jobs import cue, default_run_dir
@@ -140,7 +148,7 @@ def _cmd_optimise(args: argparse.Namespace) -> int:
     print(f"optimum: {plan['intervals']} intervals of {plan['grid_period']:g} s in "
           f"{len(plan['windows'])} window(s) of {plan['variables_per_window']} variables; "
           f"build {plan['build_time_s']:.1f} s, IPOPT {plan['solve_time_s']:.1f} s; "
-          f"E {E:.4f} played back by {run.result.settings['playback']} tracking (the plan "
+          f"E {E:.4f} from {_PLAYBACK[run.result.settings['playback']]} (the plan "
           f"itself {run.result.settings['plan_E']:.4f} under the model) against "
           f"{warm['E']:.4f} for the MPC with oracle preview "
           f"({100 * (warm['E'] / E - 1):+.1f} %)")  # fmt: skip

@@ -8,7 +8,7 @@ platform's body rate or specific force at the head on the named channel. After t
 response has settled (:func:`point_timing`), the first-harmonic components of input and
 output over whole periods give the gain and the phase (:func:`first_harmonic`).
 
-Rows (ICAO 9625 Attachment F layout), ``input → output``:
+Rows (the OMCT's layout in ICAO Doc 9625; docs/design.md §9 on editions), ``input → output``:
 
 ========== ================ =================
 row        input            output
@@ -311,6 +311,76 @@ def frequency_responses(points: Sequence[OmctPoint]) -> dict[tuple[str, str], An
         H = np.array([p.gain * np.exp(1j * np.radians(p.phase_deg)) for p in sel])
         out[key] = ct.frd(H, w, name=f"{key[0]}:{key[1]}")
     return out
+
+
+def washout_response(config: Any, row: str, omega: float) -> complex:
+    """The classical washout's linearised response on the ideal platform for an OMCT
+    ``row`` at ``omega`` [rad/s], evaluated at ``z = e^{iω Δt}`` (Δt the control
+    period): the reference a measured washout point is checked against.
+
+    Small angles about rest (docs/design.md §9), with the washout's own discretisation
+    (:mod:`atlas_mpc.controllers.washout`: the rotational high-pass ``W`` and the tilt
+    low-pass ``L`` by zero-order hold, the translational high-pass ``T`` by Tustin) and
+    ``D = (z − 1)/Δt`` the rate by differencing on the grid:
+
+    * pitch ``θ = Δt/(z − 1) W ω_y − L f_x/g`` and roll ``φ = Δt/(z − 1) W ω_x + L f_y/g``;
+    * gantry ``a_x = T (f_x + g θ)``, ``a_y = T (f_y − g φ)``, ``a_z = T f_z`` (0 without
+      the gantry);
+    * outputs ``Ω_x = D φ``, ``Ω_y = D θ``, ``Ω_z = W ω_z``, ``f_x = a_x − g θ + r_z D²θ``,
+      ``f_y = a_y + g φ − r_z D²φ``, ``f_z = a_z`` with ``r`` the head offset (the lever
+      arm ``Λ × r``, docs/design.md §5; its ``x``, ``y`` parts need yaw and are left out).
+
+    It holds while the tilt stays below its rate limit (:func:`washout_tilt_rate`) and
+    the angles stay small (at 0.1 rad/s the pitch row's 0.2 rad tilt lowers the
+    measured ``g sin θ`` by 0.5 %, ``1 − θ²/8``)."""
+    import control as ct
+
+    from atlas_mpc.controllers.washout import (
+        rotational_highpass,
+        tilt_lowpass,
+        translational_highpass,
+    )
+
+    p, dt, g = config.washout, config.mpc.control_period, GRAVITY
+    z = complex(np.exp(1j * omega * dt))
+
+    def at_z(tf, method: str) -> complex:
+        return complex(ct.evalfr(ct.sample_system(tf, dt, method=method), z))
+
+    W, L, D = at_z(rotational_highpass(p), "zoh"), at_z(tilt_lowpass(p), "zoh"), (z - 1) / dt
+    T = [at_z(translational_highpass(p, i), "tustin") if config.gantry.enabled else 0.0
+         for i in range(3)]  # fmt: skip
+    u = dict.fromkeys(CHANNELS, 0.0)
+    u[ROWS[row][0]] = 1.0
+    theta = W * u["wy"] / D - L * u["fx"] / g
+    phi = W * u["wx"] / D + L * u["fy"] / g
+    r_z = float(config.platform.head_offset_B[2])
+    out = {
+        "wx": D * phi,
+        "wy": D * theta,
+        "wz": W * u["wz"],
+        "fx": T[0] * (u["fx"] + g * theta) - g * theta + r_z * D * D * theta,
+        "fy": T[1] * (u["fy"] - g * phi) + g * phi - r_z * D * D * phi,
+        "fz": T[2] * u["fz"],
+    }
+    return complex(out[ROWS[row][1]])
+
+
+def washout_tilt_rate(config: Any, row: str, omega: float, amplitude: float) -> float:
+    """The peak tilt rate [rad/s] of the washout's linear tilt coordination for ``row``
+    at ``omega`` [rad/s] and input ``amplitude`` [m/s²]: ``ω A |L|/g``. Where it exceeds
+    the tilt-rate threshold the tilt is rate-limited and :func:`washout_response` does
+    not hold (0 for rows without a horizontal specific-force input)."""
+    import control as ct
+
+    from atlas_mpc.controllers.washout import tilt_lowpass
+
+    if ROWS[row][0] not in ("fx", "fy"):
+        return 0.0
+    dt = config.mpc.control_period
+    sysd = ct.sample_system(tilt_lowpass(config.washout), dt, method="zoh")
+    L = complex(ct.evalfr(sysd, np.exp(1j * omega * dt)))
+    return float(omega * amplitude * abs(L) / GRAVITY)
 
 
 #: Columns of a ``--boundaries`` file, and of an ``--amplitudes`` file.

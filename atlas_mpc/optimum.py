@@ -398,10 +398,11 @@ def optimum_run(
 
     The receding-horizon MPC with oracle preview runs first (the warm start); then the
     plan (:func:`optimal_plan`, with ``optimum.tracking_margin`` of every limit left to
-    the correction), played back both ways of :func:`_playbacks`; the better of the two
-    by E is the run. ``run.json``'s settings record the plan (windows, statuses, times,
-    sizes), its own E under the model (``plan_E``: the bound), both playbacks' E and the
-    warm start's E."""
+    the correction), played back both ways of :func:`_playbacks`; the best by E of the
+    two playbacks and the warm start itself is the run (``playback`` says which), so
+    the optimum is never worse than the MPC with oracle preview. ``run.json``'s settings
+    record the plan (windows, statuses, times, sizes), its own E under the model
+    (``plan_E``), every candidate's E and the warm start's E and time."""
     from atlas_mpc.controllers.mpc import MpcController
     from atlas_mpc.reference import source_for
     from atlas_mpc.simulation import simulate
@@ -417,9 +418,14 @@ def optimum_run(
     f, w = plan_motion(stage, plan, nominal, profile.t.size)
     plan_E = _score(dataclasses.replace(warm, f_B=f, omega_B=w), config, profile)
     runs = _playbacks(config, profile, plan, nominal, (f, w), progress)
+    warm_E = _score(warm, config, profile)
+    # the warm start is a candidate too: a closed-loop run through the same plant and
+    # safety layer, so the optimum never returns commands worse than it (the plan
+    # minimises J on a coarser grid, not E: on gentle profiles it can lose, issue 22)
+    runs["warm_start"] = (dataclasses.replace(warm, controller="optimum"), warm_E)
     chosen = min(runs, key=lambda k: runs[k][1])
     result = runs[chosen][0]
-    warm_start = {"controller": "mpc", "preview": "oracle", "E": _score(warm, config, profile),
+    warm_start = {"controller": "mpc", "preview": "oracle", "E": warm_E,
                   "wall_time_s": warm_time}  # fmt: skip
     settings = {"controller": "optimum", "plan": plan.summary(), "playback": chosen,
                 "plan_E": plan_E, "playback_E": {k: v[1] for k, v in runs.items()},

@@ -26,6 +26,8 @@ from atlas_mpc.omct import (
     first_harmonic,
     omct_profile,
     point_timing,
+    washout_response,
+    washout_tilt_rate,
 )
 
 #: The estimator is exact for a sinusoid plus a constant.
@@ -196,6 +198,70 @@ def test_washout_heave_matches_its_continuous_high_pass_at_100_hz():
         H = complex(ct.evalfr(translational_highpass(cfg.washout, 2), 1j * w))
         assert pt.gain == pytest.approx(abs(H), rel=GAIN_RTOL)
         assert pt.phase_deg == pytest.approx(np.degrees(np.angle(H)), abs=PHASE_TOL_DEG)
+
+
+#: Where the tilt's linear rate stays below this share of the tilt-rate threshold, the
+#: washout is linear in the rows with a horizontal specific-force input.
+TILT_RATE_SHARE = 0.8
+#: Cross-coupling frequencies [rad/s]: the ends of the test and the middle, where the
+#: tilt coordination is linear (0.1 … 0.631 rad/s; above, its rate limit acts).
+ROTATIONAL_INPUT_FREQUENCIES = (0.1, 1.0, 15.85)
+TILT_FREQUENCIES = (0.1, 0.251, 0.631)
+
+
+def _check_against_washout_response(cfg, row, w):
+    """One washout point against :func:`washout_response`, in its linear range."""
+    pt = omct_point(cfg, "washout", row, w)
+    rate = washout_tilt_rate(cfg, row, w, pt.amplitude)
+    assert rate < TILT_RATE_SHARE * cfg.perception.tilt_rate_threshold, (row, w)
+    H = washout_response(cfg, row, w)
+    assert pt.gain == pytest.approx(abs(H), rel=GAIN_RTOL), (row, w)
+    assert pt.phase_deg == pytest.approx(np.degrees(np.angle(H)), abs=PHASE_TOL_DEG), (row, w)
+
+
+def test_washout_response_is_the_closed_form_of_its_filters():
+    """The analytic washout response reduces to closed forms: the pitch → surge coupling at
+    low frequency is −g/s times the rotational high-pass (the gantry's third-order
+    high-pass is negligible there), surge → pitch is −s L(s)/g, and heave is the
+    translational high-pass; checked at a 1 kHz control period, where the discrete
+    filters are the continuous ones to 0.1 %."""
+    from atlas_mpc.controllers.washout import tilt_lowpass, translational_highpass
+
+    cfg = fast_config(10, dt=0.001)
+    g, w = 9.80665, 0.05
+    s = 1j * w
+    hp = complex(ct.evalfr(rotational_highpass(cfg.washout), s))
+    assert washout_response(cfg, "pitch-surge", w) == pytest.approx(-g * hp / s, rel=1e-3)
+    L = complex(ct.evalfr(tilt_lowpass(cfg.washout), s))
+    assert washout_response(cfg, "surge-pitch", w) == pytest.approx(-s * L / g, rel=1e-3)
+    T = complex(ct.evalfr(translational_highpass(cfg.washout, 2), 1j * 2.0))
+    assert washout_response(cfg, "heave", 2.0) == pytest.approx(T, rel=1e-3)
+
+
+@pytest.mark.parametrize(
+    ("row", "w", "head_z"),
+    [("pitch-surge", 1.0, 0.5), ("sway-roll", 0.631, 0.0), ("surge", 0.631, 0.5)],
+)
+def test_washout_cross_coupling_point_matches_its_analytic_response(row, w, head_z):
+    """Claim: at 100 Hz a washout cross-coupling point equals the washout's linearised
+    response (python-control's discretised filters, evaluated at e^{iωΔt}) within 1 %
+    and 1°, with the head offset's lever arm included (quick cases of the slow test)."""
+    cfg = Config().replace("platform.head_offset", (0.0, 0.0, head_z))
+    _check_against_washout_response(cfg, row, w)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("row", ["pitch-surge", "roll-sway", "surge-pitch", "sway-roll"])
+def test_washout_cross_coupling_rows_match_their_analytic_response_at_100_hz(row):
+    """Claim: the washout's four cross-coupling rows at 100 Hz equal its linearised
+    response within 1 % and 1° from 0.1 to 15.8 rad/s for a rotational input, and from
+    0.1 to 0.631 rad/s for a specific-force input (above, the tilt is rate-limited to the
+    3°/s threshold and the response is not linear). The largest error is the pitch
+    row's g sin θ at 0.1 rad/s, 0.5 % (1 − θ²/8 with θ = 0.2 rad)."""
+    cfg = Config()
+    freqs = ROTATIONAL_INPUT_FREQUENCIES if ROWS[row][0][0] == "w" else TILT_FREQUENCIES
+    for w in freqs:
+        _check_against_washout_response(cfg, row, w)
 
 
 def test_no_response_has_no_phase():

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from helpers import fast_config, roll_step_profile
@@ -117,3 +119,27 @@ def test_a_grid_off_the_control_period_is_refused_before_any_work(tmp_path, caps
 def test_cue_refuses_an_unknown_controller_by_name():
     with pytest.raises(Exception, match=r"available: .*optimum"):
         cue(roll_step_profile(1.0), config=fast_config(4), controller="optimal")
+
+
+def test_the_optimum_falls_back_to_its_warm_start_when_the_plan_plays_back_worse(monkeypatch):
+    """Claim: where both playbacks of the plan score worse than the warm start (the
+    oracle MPC's closed loop), the optimum's run is the warm start itself: its commands,
+    its E, and ``playback = "warm_start"`` in the settings."""
+    from atlas_mpc import optimum as opt
+
+    real = opt._playbacks
+
+    def worse(*args, **kw):
+        return {k: (r, math.inf) for k, (r, _) in real(*args, **kw).items()}
+
+    monkeypatch.setattr(opt, "_playbacks", worse)
+    cfg = _short_config(window=4.0, overlap=1.0)
+    prof = roll_step_profile(2.0)
+    r = optimum_run(cfg, prof)
+    assert r.settings["playback"] == "warm_start"
+    assert r.controller == "optimum"
+    mpc = closed_loop(cfg, prof, "mpc")
+    np.testing.assert_array_equal(r.tau_cmd, mpc.tau_cmd)
+    assert r.settings["playback_E"]["warm_start"] == pytest.approx(
+        run_metrics(mpc, cfg).score.E, rel=1e-12
+    )
