@@ -92,8 +92,23 @@ class Plant:
         saturated = np.abs(tau_cmd) > p.torque_max * (1 + VIOLATION_TOL)
         demand = np.clip(tau_cmd, -p.torque_max, p.torque_max)
         mu_r = p.friction_coefficient * p.wheel_radius
-        active = np.zeros(3, dtype=bool)  # wheels transmitting their friction limit
         lost = N0 <= 0  # wheels without contact
+        if not lost.any():  # the common case: every wheel grips and transmits its demand
+            N = N0 + self._G @ demand
+            if np.all(N > 0) and np.all(np.abs(demand) <= mu_r * N * (1 + 1e-12)):
+                no = np.zeros(3, dtype=bool)
+                return Traction(tau=demand, normal=N, skidding=no, saturated=saturated)
+        return self._traction_active_set(demand, N0, lost, saturated)
+
+    def _traction_active_set(
+        self, demand: np.ndarray, N0: np.ndarray, lost: np.ndarray, saturated: np.ndarray
+    ) -> Traction:
+        """The traction law by active set: skidding wheels transmit ``σ μ r N``, wheels
+        without contact nothing, the others their demand (the first iterate is the
+        demand itself, :meth:`traction`'s fast path)."""
+        mu_r = self.params.friction_coefficient * self.params.wheel_radius
+        active = np.zeros(3, dtype=bool)  # wheels transmitting their friction limit
+        lost = lost.copy()
         tau = demand.copy()
         for _ in range(10):
             # rows: free wheels τ_i = demand_i; skidding τ_i = σ_i μ r (N0_i + G_i τ);

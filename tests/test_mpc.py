@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from helpers import fast_config, inject_solver_fault, roll_step_profile
 
-from atlas_mpc.config import GantryParams, SimulationParams, SolverParams
+from atlas_mpc.config import Config, GantryParams, SimulationParams, SolverParams
 from atlas_mpc.controllers.mpc import MpcController
 from atlas_mpc.jobs import cue, replay
 from atlas_mpc.metrics import run_metrics
@@ -166,6 +166,28 @@ def test_plant_punishes_a_command_beyond_friction():
     assert tr.tau[0] == pytest.approx(limit, rel=1e-9)
     tr = plant.traction(np.array([250.0, 0.0, 0.0]))
     assert tr.saturated[0]
+
+
+def test_traction_fast_path_equals_the_active_set_law():
+    """Claim: the traction's fast path (every wheel grips) gives exactly what the
+    active-set law gives, and the law still runs wherever a wheel skids, saturates or
+    loses contact: 2000 random commands and centre accelerations, compared bit for
+    bit."""
+    plant = Plant(Config())
+    rng = np.random.default_rng(11)
+    fast = 0
+    for _ in range(2000):
+        tau = rng.normal(scale=rng.choice([20.0, 80.0, 250.0]), size=3)
+        acc = rng.normal(scale=rng.choice([0.0, 2.0, 8.0]), size=3)
+        got = plant.traction(tau, acc)
+        N0 = plant._N0 + plant._G_acc @ acc
+        demand = np.clip(tau, -plant.params.torque_max, plant.params.torque_max)
+        ref = plant._traction_active_set(demand, N0, N0 <= 0, got.saturated)
+        np.testing.assert_array_equal(got.tau, ref.tau)
+        np.testing.assert_array_equal(got.normal, ref.normal)
+        np.testing.assert_array_equal(got.skidding, ref.skidding)
+        fast += not ref.skidding.any() and bool(np.all(ref.normal > 0))
+    assert 200 < fast < 1800  # both paths were exercised
 
 
 def _braking(horizon_steps: int, preview: str) -> float:
