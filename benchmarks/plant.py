@@ -1,5 +1,7 @@
 """The plant's share of an offline run (issue 23): `cue` on a profile with the rk45 and the
-rk4 plant, back to back, with the wall time of each part of a period.
+rk4 plant, back to back, with the wall time of each part of a period, and the plant's
+time (integration and traction) per step against the controller's (the integrator is
+built before the clock starts).
 
     python benchmarks/plant.py [PROFILE]
 """
@@ -48,7 +50,8 @@ def main() -> int:
     name = sys.argv[1] if len(sys.argv) > 1 else "car_braking_emergency"
     print(
         "| plant | wall [s] | real-time factor | controller steps [s] | plant integration [s] "
-        "| traction [s] | rest of the loop [s] | E |\n|---|---|---|---|---|---|---|---|"
+        "| traction [s] | rest of the loop [s] | plant per step [µs] | plant / controller "
+        "| E |\n|---|---|---|---|---|---|---|---|---|---|"
     )
     for integ in ("rk45", "rk4"):
         cfg = Config().replace("simulation.integrator", integ)
@@ -57,15 +60,21 @@ def main() -> int:
             _, prof = load_reference(name, None, cfg)
         ctrl = MpcController(cfg)
         plant = TimedPlant(cfg)
+        # build (or load from the compile cache) the integrator before the clock starts:
+        # a one-time cost, not the plant's share of a step
+        plant.step(np.r_[1.0, np.zeros(15)], np.zeros(3), cfg.mpc.control_period, np.zeros(3))
+        plant.t_step = 0.0
         t0 = time.perf_counter()
         r = simulate(cfg, prof, ctrl, plant=plant)
         wall = time.perf_counter() - t0
         ctl = float(np.sum(r.step_time_ms)) / 1e3
         rest = wall - ctl - plant.t_step - plant.t_traction
         e = run_metrics(r, cfg).score.E
+        part = plant.t_step + plant.t_traction
         print(
             f"| {integ} | {wall:.2f} | {prof.duration / wall:.2f} | {ctl:.2f} | "
-            f"{plant.t_step:.2f} | {plant.t_traction:.2f} | {rest:.2f} | {e:.6f} |",
+            f"{plant.t_step:.3f} | {plant.t_traction:.3f} | {rest:.2f} | "
+            f"{1e6 * part / r.t.size:.0f} | {100 * part / ctl:.1f} % | {e:.6f} |",
             flush=True,
         )
     return 0
