@@ -313,6 +313,14 @@ def frequency_responses(points: Sequence[OmctPoint]) -> dict[tuple[str, str], An
     return out
 
 
+def _check_point(row: str, omega: float) -> None:
+    """Refuse an unknown row or a frequency that is not a positive number of rad/s."""
+    if row not in ROWS:
+        raise AtlasMpcError(f"unknown OMCT row {row!r}; rows: {', '.join(ROWS)}")
+    if not (isinstance(omega, (int, float)) and math.isfinite(omega) and omega > 0):
+        raise AtlasMpcError(f"OMCT frequency must be a positive number of rad/s, got {omega!r}")
+
+
 def washout_response(config: Any, row: str, omega: float) -> complex:
     """The classical washout's linearised response on the ideal platform for an OMCT
     ``row`` at ``omega`` [rad/s], evaluated at ``z = e^{iω Δt}`` (Δt the control
@@ -328,7 +336,8 @@ def washout_response(config: Any, row: str, omega: float) -> complex:
       the gantry);
     * outputs ``Ω_x = D φ``, ``Ω_y = D θ``, ``Ω_z = W ω_z``, ``f_x = a_x − g θ + r_z D²θ``,
       ``f_y = a_y + g φ − r_z D²φ``, ``f_z = a_z`` with ``r`` the head offset (the lever
-      arm ``Λ × r``, docs/design.md §5; its ``x``, ``y`` parts need yaw and are left out).
+      arm ``Λ × r``, docs/design.md §5; its ``x``, ``y`` parts enter none of the ten rows
+      to first order, and the centripetal term is second order).
 
     It holds while the tilt stays below its rate limit (:func:`washout_tilt_rate`) and
     the angles stay small (at 0.1 rad/s the pitch row's 0.2 rad tilt lowers the
@@ -341,6 +350,7 @@ def washout_response(config: Any, row: str, omega: float) -> complex:
         translational_highpass,
     )
 
+    _check_point(row, omega)
     p, dt, g = config.washout, config.mpc.control_period, GRAVITY
     z = complex(np.exp(1j * omega * dt))
 
@@ -375,6 +385,7 @@ def washout_tilt_rate(config: Any, row: str, omega: float, amplitude: float) -> 
 
     from atlas_mpc.controllers.washout import tilt_lowpass
 
+    _check_point(row, omega)
     if ROWS[row][0] not in ("fx", "fy"):
         return 0.0
     dt = config.mpc.control_period

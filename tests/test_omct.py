@@ -238,6 +238,14 @@ def test_washout_response_is_the_closed_form_of_its_filters():
     assert washout_response(cfg, "heave", 2.0) == pytest.approx(T, rel=1e-3)
 
 
+def test_washout_response_refuses_an_unknown_row_or_frequency():
+    with pytest.raises(AtlasMpcError, match="unknown OMCT row 'rol'"):
+        washout_response(Config(), "rol", 1.0)
+    for w in (0.0, -1.0, float("nan"), "1"):
+        with pytest.raises(AtlasMpcError, match="positive number of rad/s"):
+            washout_tilt_rate(Config(), "surge", w, 0.5)
+
+
 @pytest.mark.parametrize(
     ("row", "w", "head_z"),
     [("pitch-surge", 1.0, 0.5), ("sway-roll", 0.631, 0.0), ("surge", 0.631, 0.5)],
