@@ -734,8 +734,8 @@ def _batch_parsers(sub, PREVIEWS, CONTROLLERS) -> None:
 def _optimise_parser(sub) -> None:
     p = sub.add_parser(
         "optimise",
-        help="the whole-profile optimal commands (one OCP over the profile; the lower "
-        "bound of E under the model), written as a cue run",
+        help="the whole-profile optimal commands (one OCP over the profile, warm-started "
+        "from the MPC with oracle preview and never worse than it), written as a cue run",
     )
     p.add_argument("profile", help="profile CSV, a bundled profile's name or JSBSim's CSV output")
     _frame_option(p)

@@ -3,9 +3,11 @@
 For offline profile generation the whole reference is known in advance, so the best
 commands under the model are the solution of the MPC's own problem
 (:mod:`atlas_mpc.ocp`: the same dynamics, limits, recoverability and perception cost)
-posed over the whole profile instead of a receding 1–2 s horizon. Its E is the
-reference point for every controller: the lower bound of E on that profile under the
-model (up to IPOPT's local optimality).
+posed over the whole profile instead of a receding 1–2 s horizon: the reference point
+for every controller. It minimises the MPC's objective J, not E, on a coarser grid, so
+it is the best found for J, not a proven lower bound of E; the run is the best by E of
+the plan's playbacks and its warm start (the MPC with oracle preview), so it is never
+worse than that.
 
 The formulation (docs/design.md §12)
 -----------------------------------
