@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -110,13 +111,19 @@ def point_timing(omega: float, dt: float) -> tuple[int, int]:
     return round(settle / dt), round(measure / dt)
 
 
+def _check_point(row: str, omega: float) -> None:
+    """Refuse an unknown row or a frequency that is not a positive number of rad/s."""
+    if row not in ROWS:
+        raise AtlasMpcError(f"unknown OMCT row {row!r}; rows: {', '.join(ROWS)}")
+    real = isinstance(omega, numbers.Real) and not isinstance(omega, bool)
+    if not (real and math.isfinite(omega) and omega > 0):
+        raise AtlasMpcError(f"OMCT frequency must be a positive number of rad/s, got {omega!r}")
+
+
 def omct_profile(row: str, omega: float, dt: float, amplitude: float | None = None) -> Profile:
     """The reference of one test point on the grid ``dt``: rest, with the row's input
     channel excited by ``amplitude sin(ω t)`` (about ``g`` for heave)."""
-    if row not in ROWS:
-        raise AtlasMpcError(f"unknown OMCT row {row!r}; rows: {', '.join(ROWS)}")
-    if not (math.isfinite(omega) and omega > 0):
-        raise AtlasMpcError(f"OMCT frequency must be a positive number of rad/s, got {omega!r}")
+    _check_point(row, omega)
     if omega * dt > math.pi / 2:
         raise AtlasMpcError(
             f"OMCT frequency {omega:g} rad/s is too fast for the {dt:g} s control period "
@@ -313,12 +320,12 @@ def frequency_responses(points: Sequence[OmctPoint]) -> dict[tuple[str, str], An
     return out
 
 
-def _check_point(row: str, omega: float) -> None:
-    """Refuse an unknown row or a frequency that is not a positive number of rad/s."""
-    if row not in ROWS:
-        raise AtlasMpcError(f"unknown OMCT row {row!r}; rows: {', '.join(ROWS)}")
-    if not (isinstance(omega, (int, float)) and math.isfinite(omega) and omega > 0):
-        raise AtlasMpcError(f"OMCT frequency must be a positive number of rad/s, got {omega!r}")
+def _at_z(tf: Any, dt: float, omega: float, method: str = "zoh") -> complex:
+    """A continuous filter discretised at ``dt`` [s] by ``method`` (as the washout does)
+    and evaluated at ``z = e^{iω dt}``."""
+    import control as ct
+
+    return complex(ct.evalfr(ct.sample_system(tf, dt, method=method), np.exp(1j * omega * dt)))
 
 
 def washout_response(config: Any, row: str, omega: float) -> complex:
@@ -342,8 +349,6 @@ def washout_response(config: Any, row: str, omega: float) -> complex:
     It holds while the tilt stays below its rate limit (:func:`washout_tilt_rate`) and
     the angles stay small (at 0.1 rad/s the pitch row's 0.2 rad tilt lowers the
     measured ``g sin θ`` by 0.5 %, ``1 − θ²/8``)."""
-    import control as ct
-
     from atlas_mpc.controllers.washout import (
         rotational_highpass,
         tilt_lowpass,
@@ -353,13 +358,10 @@ def washout_response(config: Any, row: str, omega: float) -> complex:
     _check_point(row, omega)
     p, dt, g = config.washout, config.mpc.control_period, GRAVITY
     z = complex(np.exp(1j * omega * dt))
-
-    def at_z(tf, method: str) -> complex:
-        return complex(ct.evalfr(ct.sample_system(tf, dt, method=method), z))
-
-    W, L, D = at_z(rotational_highpass(p), "zoh"), at_z(tilt_lowpass(p), "zoh"), (z - 1) / dt
-    T = [at_z(translational_highpass(p, i), "tustin") if config.gantry.enabled else 0.0
-         for i in range(3)]  # fmt: skip
+    W, L = _at_z(rotational_highpass(p), dt, omega), _at_z(tilt_lowpass(p), dt, omega)
+    D = (z - 1) / dt
+    T = [_at_z(translational_highpass(p, i), dt, omega, "tustin") if config.gantry.enabled
+         else 0.0 for i in range(3)]  # fmt: skip
     u = dict.fromkeys(CHANNELS, 0.0)
     u[ROWS[row][0]] = 1.0
     theta = W * u["wy"] / D - L * u["fx"] / g
@@ -381,16 +383,12 @@ def washout_tilt_rate(config: Any, row: str, omega: float, amplitude: float) -> 
     at ``omega`` [rad/s] and input ``amplitude`` [m/s²]: ``ω A |L|/g``. Where it exceeds
     the tilt-rate threshold the tilt is rate-limited and :func:`washout_response` does
     not hold (0 for rows without a horizontal specific-force input)."""
-    import control as ct
-
     from atlas_mpc.controllers.washout import tilt_lowpass
 
     _check_point(row, omega)
     if ROWS[row][0] not in ("fx", "fy"):
         return 0.0
-    dt = config.mpc.control_period
-    sysd = ct.sample_system(tilt_lowpass(config.washout), dt, method="zoh")
-    L = complex(ct.evalfr(sysd, np.exp(1j * omega * dt)))
+    L = _at_z(tilt_lowpass(config.washout), config.mpc.control_period, omega)
     return float(omega * amplitude * abs(L) / GRAVITY)
 
 

@@ -108,7 +108,6 @@ class Plant:
         demand itself, :meth:`traction`'s fast path)."""
         mu_r = self.params.friction_coefficient * self.params.wheel_radius
         active = np.zeros(3, dtype=bool)  # wheels transmitting their friction limit
-        lost = lost.copy()
         tau = demand.copy()
         for _ in range(10):
             # rows: free wheels τ_i = demand_i; skidding τ_i = σ_i μ r (N0_i + G_i τ);
