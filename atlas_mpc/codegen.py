@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import platform
 import shutil
 import subprocess
 import tempfile
@@ -80,6 +81,49 @@ def find_compiler() -> str | None:
     return None
 
 
+def host_signature() -> str:
+    """This machine's CPU: its model and instruction-set flags (Linux), or what
+    :mod:`platform` knows of it."""
+    try:
+        lines = Path("/proc/cpuinfo").read_text(encoding="utf-8", errors="replace")
+    except OSError:
+        lines = ""
+    fields = ("model name", "flags", "vendor_id", "Features", "CPU part")
+    keep = {ln.split(":", 1)[0].strip(): ln for ln in lines.splitlines() if ln.startswith(fields)}
+    text = "\n".join(keep[k] for k in sorted(keep))
+    text = text or f"{platform.machine()} {platform.processor()}"
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def compiled_library(name: str, source: bytes, flags: tuple[str, ...]) -> Path | str:
+    """The cached shared library of C ``source`` (built first when it is not there),
+    or the reason it cannot be had (compilation off, no compiler, a failed build).
+
+    The cache key is a hash of the source, the flags and the CasADi version; the
+    library's checksum is verified before it is handed out (:func:`_verified`).
+    """
+    if os.environ.get("ATLAS_MPC_COMPILE", "1") == "0":
+        return "compilation is turned off (ATLAS_MPC_COMPILE=0)"
+    cc = find_compiler()
+    if cc is None:
+        return "no C compiler found"
+    # a library built for this CPU (-march=native) is keyed by the CPU as well: a cache
+    # shared between machines never hands it to another one
+    host = host_signature() if any(f.startswith(("-march=native", "-mtune=native"))
+                                   for f in flags) else ""  # fmt: skip
+    key = hashlib.sha256(source + repr((flags, ca.__version__, host)).encode()).hexdigest()[:16]
+    lib = cache_dir() / f"{name}-{key}.so"
+    if _verified(lib):
+        return lib
+    with tempfile.TemporaryDirectory(prefix="atlas_mpc_cg_") as tmp:
+        src = Path(tmp) / f"{name}.c"
+        src.write_bytes(source)
+        problem = _build(cc, flags, src, lib, tmp)  # missing, or corrupt: (re)built
+    if problem is None and not _verified(lib):
+        problem = f"the cached {lib} does not match its checksum"
+    return lib if problem is None else f"compiling {name} failed ({problem})"
+
+
 def compiled(fn: ca.Function, flags: tuple[str, ...] = DEFAULT_FLAGS) -> ca.Function:
     """``fn`` as a compiled external function (cached), or ``fn`` itself with a warning.
 
@@ -92,28 +136,15 @@ def compiled(fn: ca.Function, flags: tuple[str, ...] = DEFAULT_FLAGS) -> ca.Func
     """
     if os.environ.get("ATLAS_MPC_COMPILE", "1") == "0":
         return fn
-    cc = find_compiler()
-    if cc is None:
-        warnings.warn(
-            f"no C compiler found: {fn.name()} is evaluated uncompiled (slower)", stacklevel=2
-        )
-        return fn
     with tempfile.TemporaryDirectory(prefix="atlas_mpc_cg_") as tmp:
         gen = ca.CodeGenerator(f"{fn.name()}.c", {"with_header": False})
         gen.add(fn)
         gen.generate(tmp + os.sep)
-        src = Path(tmp) / f"{fn.name()}.c"
-        code = src.read_bytes()
-        key = hashlib.sha256(code + repr((flags, ca.__version__)).encode()).hexdigest()[:16]
-        lib = cache_dir() / f"{fn.name()}-{key}.so"
-        if not _verified(lib):  # missing, or corrupt: (re)built
-            problem = _build(cc, flags, src, lib, tmp)
-            if problem is None and not _verified(lib):
-                problem = f"the cached {lib} does not match its checksum"
-            if problem is not None:
-                warnings.warn(f"compiling {fn.name()} failed ({problem}): evaluated "
-                              "uncompiled", stacklevel=2)  # fmt: skip
-                return fn
+        code = (Path(tmp) / f"{fn.name()}.c").read_bytes()
+    lib = compiled_library(fn.name(), code, flags)
+    if isinstance(lib, str):
+        warnings.warn(f"{lib}: {fn.name()} is evaluated uncompiled (slower)", stacklevel=2)
+        return fn
     try:
         return ca.external(fn.name(), str(lib))
     except RuntimeError as exc:

@@ -35,6 +35,7 @@ every row met).
 from __future__ import annotations
 
 import time
+import warnings
 from dataclasses import dataclass
 
 import daqp
@@ -43,6 +44,7 @@ import scipy.sparse as sp
 from scipy.linalg import blas as _blas
 from scipy.linalg import lapack as _lapack
 
+from atlas_mpc import ccondense
 from atlas_mpc.ocp import MpcProblem
 
 #: A row left out of the QP counts as violated beyond this (relative to 1 + its bound).
@@ -114,6 +116,10 @@ class CondensedQp:
         ``ρ`` added to the condensed Hessian's diagonal.
     max_iter
         DAQP's iteration limit.
+    compiled
+        Condense with the compiled kernel (:mod:`atlas_mpc.ccondense`) where it can be
+        built; :attr:`kernel` is then set, or :attr:`kernel_reason` says why not (the
+        NumPy condensing is used).
     """
 
     def __init__(
@@ -123,6 +129,7 @@ class CondensedQp:
         a_sparsity,
         regularisation: float,
         max_iter: int,
+        compiled: bool = False,
     ) -> None:
 
         pr = problem
@@ -135,6 +142,7 @@ class CondensedQp:
         self.n_w = n_w
         self._jr = _csc_from_casadi(jr_sparsity)
         A = _csc_from_casadi(a_sparsity)
+        self._n_jr_all, self._n_a = self._jr.nnz, A.nnz
         dyn = pr.g_groups["dynamics"]
         # gap rows of stage k, in state order (stage-by-stage construction in ocp.py)
         self.dyn_rows = dyn.reshape(N, nx)
@@ -145,6 +153,12 @@ class CondensedQp:
         self._block_maps(A, dyn)
         self._row_matrix(A)
         self._buffers()
+        self.kernel, self.kernel_reason = None, "not asked for"
+        if compiled:
+            self.kernel, self.kernel_reason = ccondense.load(self)
+            if self.kernel is None and not self.kernel_reason.startswith("compilation is"):
+                warnings.warn(f"{self.kernel_reason}: the condensing runs in NumPy (slower)",
+                              stacklevel=2)  # fmt: skip
 
     def _block_maps(self, A: sp.csc_matrix, dyn: np.ndarray) -> None:
         """Index maps that gather the dense blocks ``A_k`` (nx × nx) and ``B_k`` (nx × nu)
@@ -280,25 +294,32 @@ class CondensedQp:
         # least-distance form: with H = UᵀU (Cholesky) and v = U ΔU + U⁻ᵀ q the cost is
         # ½‖v‖² (+ const) and ΔU = U⁻¹ v − H⁻¹ q; each row becomes a general row of
         # M = C U⁻¹ with bounds shifted by C H⁻¹ q. LAPACK/BLAS do the factorisation and
-        # the triangular products; DAQP's own setup of an identity Hessian is trivial.
+        # the triangular solves (U⁻¹ itself is never formed); DAQP's own setup of an
+        # identity Hessian is trivial.
         U, info_chol = _lapack.dpotrf(H, lower=0, clean=1, overwrite_a=1)
         if info_chol != 0:
             return DenseQpResult(np.zeros(self.n_w), False,
                                  "condensed Hessian not positive definite", 0,
                                  time.perf_counter() - t0, 0.0)  # fmt: skip
-        Uinv, _ = _lapack.dtrtri(U, lower=0)
-        x_free = Uinv @ (Uinv.T @ q)  # H⁻¹ q; the unconstrained step is −x_free
+        x_free, _ = _lapack.dpotrs(U, q, lower=0)  # H⁻¹ q; the unconstrained step is −x_free
         shift = C @ x_free
         # (np.maximum/np.minimum: the same as np.clip, without its overhead)
         blower = np.minimum(np.maximum(lo + shift, -_DAQP_INF), _DAQP_INF)
         bupper = np.minimum(np.maximum(hi + shift, -_DAQP_INF), _DAQP_INF)
         t_cond = time.perf_counter() - t0
-        return self._screened(Uinv, x_free, C, lo, hi, blower, bupper, t0, t_cond, time_limit_s)
+        return self._screened(U, x_free, C, lo, hi, blower, bupper, t0, t_cond, time_limit_s)
 
     def _condense(self, jr_nz, r, a_nz, g, w):
         """The dense QP in the inputs: ``H`` (upper triangle), ``q``, the constraint rows
         ``C`` and their bounds ``lo``, ``hi``; ``T``, ``t`` (``Δw = T ΔU + t``) are left in
-        their buffers."""
+        their buffers. By the compiled kernel where there is one."""
+        if self.kernel is not None:
+            return self.kernel(jr_nz, r, a_nz, g, w)
+        return self._condense_numpy(jr_nz, r, a_nz, g, w)
+
+    def _condense_numpy(self, jr_nz, r, a_nz, g, w):
+        """:meth:`_condense` in NumPy and SciPy (the reference the kernel is tested
+        against)."""
         pr, N, nx, nu = self.problem, self.N, self.nx, self.nu
         Ax = np.zeros(N * nx * nx)
         Ax[self._ax_flat] = a_nz[self._ax_nz]
@@ -334,7 +355,7 @@ class CondensedQp:
         gw = np.concatenate([g[self.path_rows], w[self._sel]]) + off[n_r:]
         return H, q, C, self._lo_const - gw, self._hi_const - gw
 
-    def _screened(self, Uinv, x_free, C, lo, hi, blower, bupper, t0, t_cond, time_limit_s):
+    def _screened(self, U, x_free, C, lo, hi, blower, bupper, t0, t_cond, time_limit_s):
         """DAQP on the rows that can matter, re-solved with every row the step violates
         until none is (module docstring)."""
         # rows the unconstrained step violates (v = 0 outside [blower, bupper]), and
@@ -352,8 +373,8 @@ class CondensedQp:
                 # the unconstrained step violates no row (those it does are watched)
                 flag, dU, dual = 1, -x_free, np.zeros(self.n_rows)
                 break
-            # (C_W U⁻¹)ᵀ = U⁻ᵀ C_Wᵀ
-            M = _blas.dtrmm(1.0, Uinv, C[rows].T, side=0, lower=0, trans_a=1).T
+            # (C_W U⁻¹)ᵀ = U⁻ᵀ C_Wᵀ, a triangular solve
+            M = _blas.dtrsm(1.0, U, C[rows].T, side=0, lower=0, trans_a=1).T
             tb = time.perf_counter()
             t_cond += tb - ta
             kw = {"iter_limit": self.max_iter, "dual_start": dual[rows]}
@@ -378,7 +399,7 @@ class CondensedQp:
                 break
             dual = np.zeros(self.n_rows)
             dual[rows] = info["lam"]
-            dU = Uinv @ np.asarray(v, float) - x_free
+            dU = _blas.dtrsv(U, np.asarray(v, float), lower=0) - x_free  # U⁻¹ v − H⁻¹ q
             # every row at the step: a violated one joins the QP, which is solved again
             cv = C @ dU
             violated = ((cv < lo - tol) | (cv > hi + tol)) & ~watch

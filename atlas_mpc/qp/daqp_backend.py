@@ -35,7 +35,12 @@ class DaqpBackend:
             ["w", "p"], ["Jr", "r", "A", "g", "f"],
         )  # fmt: skip
         self.condensed = CondensedQp(
-            problem, Jr.sparsity(), Ag.sparsity(), params.regularisation, params.qp_max_iter
+            problem,
+            Jr.sparsity(),
+            Ag.sparsity(),
+            params.regularisation,
+            params.qp_max_iter,
+            compiled=params.compile,
         )
         self.qp_data = compiled(qp_data) if params.compile else qp_data
         self.compiled = self.qp_data is not qp_data

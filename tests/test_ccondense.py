@@ -1,0 +1,139 @@
+"""The compiled condensing (atlas_mpc.ccondense) is the NumPy condensing: the same dense
+QP to rounding, the same steps, and the NumPy one where no kernel can be built."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from helpers import fast_config, roll_step_profile
+
+from atlas_mpc import codegen
+from atlas_mpc.condensing import CondensedQp
+from atlas_mpc.config import Config
+from atlas_mpc.controllers.mpc import MpcController
+from atlas_mpc.ocp import build_problem, rest_state
+from atlas_mpc.qp.daqp_backend import DaqpBackend
+from atlas_mpc.simulation import simulate
+
+#: The kernel's condensed QP against NumPy's, relative to each array's largest entry
+#: (the issue's bound: the products are the same, summed in another order).
+CONDENSE_TOL = 1e-12
+#: One solve's step (DAQP on either QP) [scaled units].
+STEP_TOL = 1e-9
+#: A closed loop's E with either condensing, relative.
+E_TOL = 1e-6
+
+
+@pytest.fixture
+def cache(tmp_path, monkeypatch):
+    if codegen.find_compiler() is None:
+        pytest.skip("no C compiler")
+    monkeypatch.setenv("ATLAS_MPC_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setenv("ATLAS_MPC_COMPILE", "1")
+    return tmp_path / "cache"
+
+
+def _pair(config):
+    """A problem's back-end (uncompiled QP data) and its condensing with and without
+    the kernel."""
+    solver = dataclasses.replace(config.solver, compile=False)
+    pr = build_problem(config)
+    be = DaqpBackend(pr, solver)
+
+    def make(compiled):
+        return CondensedQp(pr, be._jr_sp, be._a_sp, solver.regularisation,
+                           solver.qp_max_iter, compiled=compiled)  # fmt: skip
+
+    return pr, be, make(False), make(True)
+
+
+def _points(pr, be, n=4, seed=0):
+    """QP data at the initial guess and at ``n − 1`` random points around it."""
+    rng = np.random.default_rng(seed)
+    x0 = rest_state(pr.stage)
+    w0 = pr.initial_guess(x0)
+    p = pr.pack_parameters(
+        x0,
+        np.tile([0, 0, 9.80665, 0.3, -0.2, 0.1], (pr.horizon_steps + 1, 1)),
+        np.tile([0.3, -0.2, 0.1], (pr.horizon_steps + 1, 1)),
+    )
+    out = []
+    for i in range(n):
+        w = w0 + (0.05 * rng.standard_normal(w0.size) if i else 0.0)
+        out.append(tuple(np.array(a) for a in be._buffered(w, p)[:4]) + (w,))
+    return out
+
+
+def _close(a, b):
+    fin = np.isfinite(b)
+    assert np.array_equal(fin, np.isfinite(a)), "a bound's finiteness differs"
+    assert np.array_equal(a[~fin], b[~fin]), "an infinite bound differs"
+    if not np.any(fin):
+        return 0.0
+    return float(np.max(np.abs(a[fin] - b[fin])) / max(1.0, np.max(np.abs(b[fin]))))
+
+
+@pytest.mark.parametrize("config", [Config(), fast_config(6)], ids=["default", "N6"])
+def test_the_kernel_condenses_to_the_numpy_qp(cache, config):
+    """Claim: on the QP data of real linearisation points (the default 6-DOF problem with
+    the gantry, and a short uniform one), the kernel's H (upper triangle), q, rows C,
+    bounds and Δw = T ΔU + t equal the NumPy condensing's within CONDENSE_TOL."""
+    pr, be, cn, ck = _pair(config)
+    assert ck.kernel is not None, ck.kernel_reason
+    for jr, r, a, g, w in _points(pr, be):
+        ref = [np.array(x) for x in cn._condense_numpy(jr, r, a, g, w)]
+        ref_T, ref_t = cn._T.copy(), cn._t.copy()
+        got = [np.array(x) for x in ck._condense(jr, r, a, g, w)]
+        ref[0], got[0] = np.triu(ref[0]), np.triu(got[0])
+        for name, x, y in zip(("H", "q", "C", "lo", "hi"), got, ref, strict=True):
+            assert _close(x, y) < CONDENSE_TOL, name
+        assert _close(ck._T, ref_T) < CONDENSE_TOL and _close(ck._t, ref_t) < CONDENSE_TOL
+        assert not np.any(np.tril(got[0], -1)), "H's lower triangle is not zeroed"
+
+
+def test_a_sequence_of_solves_takes_the_same_steps(cache):
+    """Claim: the dense solves (row screening, DAQP warm starts) on either condensing give
+    the same steps, point after point."""
+    pr, be, cn, ck = _pair(fast_config(8))
+    for jr, r, a, g, w in _points(pr, be, n=6, seed=1):
+        sn, sk = cn.solve(jr, r, a, g, w), ck.solve(jr, r, a, g, w)
+        assert sn.success == sk.success and sn.rows == sk.rows
+        np.testing.assert_allclose(sk.dw, sn.dw, rtol=0, atol=STEP_TOL)
+
+
+def test_a_closed_loop_scores_the_same_with_the_kernel(cache):
+    """Claim: the controller with the compiled condensing (QP data compiled too) runs a
+    skid-limited roll to the E of the uncompiled one, with no violation."""
+    from atlas_mpc.metrics import run_metrics
+
+    cfg = fast_config(8)
+    prof = roll_step_profile(duration=1.5)
+    runs = {}
+    for compile_ in (False, True):
+        c = dataclasses.replace(cfg, solver=dataclasses.replace(cfg.solver, compile=compile_))
+        ctrl = MpcController(c)
+        assert (ctrl.solver.backend.condensed.kernel is not None) == compile_
+        runs[compile_] = run_metrics(simulate(c, prof, ctrl, warm_up=True), c)
+    assert runs[True].violations == 0
+    assert runs[True].score.E == pytest.approx(runs[False].score.E, rel=E_TOL)
+
+
+def test_without_a_compiler_the_numpy_condensing_runs_with_a_warning(tmp_path, monkeypatch):
+    """Claim: where the kernel cannot be built (a compiler that fails), the condensing
+    says why and falls back to NumPy; with compilation off it is silent."""
+    monkeypatch.setenv("ATLAS_MPC_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setenv("ATLAS_MPC_COMPILE", "1")
+    monkeypatch.setenv("CC", "false")  # /bin/false: every build fails
+    monkeypatch.setattr(codegen.shutil, "which", lambda cc: "/bin/false" if cc else None)
+    pr = build_problem(fast_config(4))
+    be = DaqpBackend(pr, dataclasses.replace(Config().solver, compile=False))
+    with pytest.warns(UserWarning, match="compiling atlas_mpc_condense failed"):
+        cq = CondensedQp(pr, be._jr_sp, be._a_sp, 1e-6, 100, compiled=True)
+    assert cq.kernel is None
+    jr, r, a, g, w = _points(pr, be, n=1)[0]
+    assert cq.solve(jr, r, a, g, w).success
+    monkeypatch.setenv("ATLAS_MPC_COMPILE", "0")
+    cq = CondensedQp(pr, be._jr_sp, be._a_sp, 1e-6, 100, compiled=True)
+    assert cq.kernel is None and "turned off" in cq.kernel_reason
