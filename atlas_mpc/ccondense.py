@@ -34,7 +34,8 @@ _INT, _DOUBLE, _IN_INT, _IN, _OUT = "int", "double", "const int *", "const doubl
 
 #: The kernel's argument, field by field (name, C type), in the struct's order.
 FIELDS: tuple[tuple[str, str], ...] = (
-    *((n, _INT) for n in ("N", "nx", "nu", "n_S", "n_r", "n_jr", "n_a", "n_path", "n_rows")),
+    *((n, _INT) for n in ("N", "nx", "nu", "n_w", "n_S", "n_r", "n_jr", "n_a", "n_path",
+                          "n_rows")),
     ("rho", _DOUBLE),
     *((n, _IN_INT) for n in ("ax_ptr", "ax_i", "ax_j", "ax_nz", "bu_ptr", "bu_i", "bu_j",
                              "bu_nz", "x_start", "dyn_rows", "init_rows", "s_ptr", "s_col",
@@ -89,11 +90,17 @@ class CompiledCondensing:
         self._keep = {**ints, **doubles, **self.inputs, **outputs}
         if not (cq._T.flags.c_contiguous and cq._t.flags.c_contiguous):
             raise ValueError("the condensing's T and t must be C-contiguous")
-        sizes = {"N": cq.N, "nx": cq.nx, "nu": cq.nu, "n_S": n_S, "n_r": cq.n_r,
+        sizes = {"N": cq.N, "nx": cq.nx, "nu": cq.nu, "n_w": cq.n_w, "n_S": n_S, "n_r": cq.n_r,
                  "n_jr": cq._jr.nnz, "n_a": cq._n_a, "n_path": cq.path_rows.size,
                  "n_rows": cq.n_rows, "rho": cq.rho}  # fmt: skip
         self._args = _Args(**sizes, **{k: v.ctypes.data for k, v in self._keep.items()})
         self._ref = ctypes.byref(self._args)
+        self._rows = self._lib.atlas_rows
+        self._rows.argtypes = [ctypes.POINTER(_Args), *[ctypes.c_void_p] * 3, ctypes.c_int]
+        self._rows.restype = ctypes.c_int
+        self._x = np.zeros(M)
+        self._y, self._v = np.zeros(cq.n_w), np.zeros(cq.n_rows)
+        self._xyv = [a.ctypes.data for a in (self._x, self._y, self._v)]
 
     def __call__(self, jr_nz, r, a_nz, g, w):
         """``H`` (upper triangle, column-major), ``q``, ``C``, ``lo``, ``hi``, as
@@ -108,6 +115,14 @@ class CompiledCondensing:
         self._fn(self._ref)
         o = self.outputs
         return self.H, o["q"], o["P"][o["P"].shape[0] - o["lo"].size :], o["lo"], o["hi"]
+
+    def rows(self, x: np.ndarray, add_t: bool) -> tuple[np.ndarray, np.ndarray]:
+        """``(T x (+ t), C x)`` of the last condensed QP, by the stage structure and
+        ``S``'s nonzeros (``C x = S_c T x``); the arrays are overwritten by the next
+        call."""
+        self._x[:] = x
+        self._rows(self._ref, *self._xyv, int(add_t))
+        return self._y, self._v
 
 
 def _layout(cq) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:

@@ -302,7 +302,7 @@ class CondensedQp:
                                  "condensed Hessian not positive definite", 0,
                                  time.perf_counter() - t0, 0.0)  # fmt: skip
         x_free, _ = _lapack.dpotrs(U, q, lower=0)  # H⁻¹ q; the unconstrained step is −x_free
-        shift = C @ x_free
+        shift = self._products(C, x_free, add_t=False)[1]
         # (np.maximum/np.minimum: the same as np.clip, without its overhead)
         blower = np.minimum(np.maximum(lo + shift, -_DAQP_INF), _DAQP_INF)
         bupper = np.minimum(np.maximum(hi + shift, -_DAQP_INF), _DAQP_INF)
@@ -401,22 +401,32 @@ class CondensedQp:
             dual[rows] = info["lam"]
             dU = _blas.dtrsv(U, np.asarray(v, float), lower=0) - x_free  # U⁻¹ v − H⁻¹ q
             # every row at the step: a violated one joins the QP, which is solved again
-            cv = C @ dU
+            dw, cv = self._products(C, dU, add_t=True)
             violated = ((cv < lo - tol) | (cv > hi + tol)) & ~watch
             t_cond += time.perf_counter() - tc
             if not np.any(violated):
                 break
             watch |= violated
             added |= violated
-        return self._result(flag, dual, added, dU if flag in (1, 2) else None, rows,
+        if flag in (1, 2) and rows.size == 0:
+            dw = self._products(C, dU, add_t=True)[0]
+        return self._result(flag, dual, added, dw if flag in (1, 2) else None, rows,
                             iterations, rounds, t_cond, t_qp)  # fmt: skip
 
-    def _result(self, flag, dual, added, dU, rows, iterations, rounds, t_cond, t_qp):
+    def _products(self, C, x, add_t: bool) -> tuple[np.ndarray, np.ndarray]:
+        """``(T x (+ t), C x)``: by the kernel where there is one (through ``S``'s
+        nonzeros, :meth:`CompiledCondensing.rows`), else the dense products."""
+        if self.kernel is not None:
+            return self.kernel.rows(x, add_t)
+        y = self._T @ x
+        return (y + self._t if add_t else y), C @ x
+
+    def _result(self, flag, dual, added, dw, rows, iterations, rounds, t_cond, t_qp):
         success = flag in (1, 2)
         if success:
             self._dual = dual
             self._watch = (dual != 0.0) | added
-            dw = self._T @ dU + self._t
+            dw = np.array(dw)  # the kernel's buffer is the next call's
         else:
             self.reset()
             dw = np.zeros(self.n_w)

@@ -129,3 +129,28 @@ int atlas_condense(const cond_t *c)
     bounds(c);
     return 0;
 }
+
+/* y = T x and v = S_c y (S_c: S's rows past the residual's, whose products with T are
+ * the rows C): C x = S_c T x through S's few nonzeros instead of C's dense rows. With
+ * add_t, y = T x + t (the step Δw, v then C ΔU still). */
+int atlas_rows(const cond_t *c, const double *x, double *y, double *v, int add_t)
+{
+    const int M = c->N * c->nu, n_w = c->n_w;
+    for (int i = 0; i < n_w; ++i) {
+        const double *tr = c->T + (size_t)i * M;
+        double s = 0.0;
+        for (int a = 0; a < c->t_len[i]; ++a)
+            s += tr[a] * x[a];
+        y[i] = s;
+    }
+    for (int i = c->n_r; i < c->n_S; ++i) {
+        double s = 0.0;
+        for (int e = c->s_ptr[i]; e < c->s_ptr[i + 1]; ++e)
+            s += s_value(c, c->s_src[e]) * y[c->s_col[e]];
+        v[i - c->n_r] = s;
+    }
+    if (add_t)
+        for (int i = 0; i < n_w; ++i)
+            y[i] += c->t[i];
+    return 0;
+}
