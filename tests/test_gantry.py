@@ -366,3 +366,38 @@ def test_held_brake_stops_inside_the_stroke_from_every_recoverable_state(period)
             assert worst <= 1e-12, (period, worst)
         else:
             assert worst == pytest.approx(float(a_b[0]) * period**2 / 8, rel=0.02)
+
+
+@pytest.mark.parametrize("gantry", [True, False], ids=["6dof", "sphere"])
+def test_the_safety_fast_path_sends_what_the_full_check_sends(gantry):
+    """Claim: the last check's fast path (every limit slack at the request, one compiled
+    margin function) returns exactly the full check's command wherever it applies, and
+    defers to the full check everywhere else: 2000 random states and requests, from slack
+    to far beyond every limit (torque, skid, contact, wheel speed, gantry acceleration,
+    velocity and stroke), compared bit for bit."""
+    import dataclasses
+
+    from atlas_mpc.controllers.base import PlatformState
+
+    base = Config()
+    cfg = dataclasses.replace(base, gantry=dataclasses.replace(base.gantry, enabled=gantry))
+    safety = SafetyCheck(cfg)
+    rng = np.random.default_rng(5)
+    fast = 0
+    for _ in range(2000):
+        q = rng.normal(size=4)
+        state = PlatformState(
+            q=q / np.linalg.norm(q),
+            omega_B=rng.normal(scale=rng.choice([0.3, 3.0, 12.0]), size=3),
+            p_G=rng.uniform(-1.0, 1.0, 3) * rng.choice([0.1, 0.5]),
+            v_G=rng.normal(scale=rng.choice([0.05, 0.5, 2.0]), size=3),
+            a_G=rng.normal(scale=rng.choice([0.1, 2.0]), size=3),
+        )
+        tau = rng.normal(scale=rng.choice([10.0, 60.0, 250.0]), size=3)
+        accel = rng.normal(scale=rng.choice([0.1, 1.0, 6.0]), size=3)
+        got, ref = safety.check(state, tau, accel), safety.full_check(state, tau, accel)
+        np.testing.assert_array_equal(got.tau, ref.tau)
+        np.testing.assert_array_equal(got.accel_G, ref.accel_G)
+        assert (got.limited, got.braked, got.reason) == (ref.limited, ref.braked, ref.reason)
+        fast += safety._unchanged(state, tau, accel) is not None
+    assert 200 < fast < 1800  # both paths were exercised

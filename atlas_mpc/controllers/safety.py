@@ -25,6 +25,13 @@ and scaled so that the centre acceleration alone leaves every
 wheel at least ``N_min``; the torque check then uses the normal forces with that
 acceleration.
 
+Most commands pass unchanged. :meth:`SafetyCheck.check` first evaluates, in one
+compiled function, every limit above at the request itself (``s = 1``, the gantry
+command unclipped) as a relative margin; where every margin exceeds
+:data:`FAST_PATH_SLACK` each step above would leave the request as it is, so it is sent
+as it is (the same command the full check returns, bit for bit). Anything else, a
+non-finite number included, goes through the full check.
+
 The brake asks for the body-frame deceleration ``Λ_B = −Ω_B / T_brake`` (the gyroscopic
 moment included, so that every body rate decays together) and is scaled into the same
 limits. Its moment does negative work for any scale ``s > 0``,
@@ -39,9 +46,12 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 
+import casadi as ca
 import numpy as np
 
 from atlas_mpc import _backend as B
+from atlas_mpc import codegen
+from atlas_mpc.codegen import BufferedFunction
 from atlas_mpc.config import Config
 from atlas_mpc.controllers.base import ControlStep, PlatformState
 from atlas_mpc.platform import AtlasPlatform
@@ -49,6 +59,7 @@ from atlas_mpc.platform.contact import (
     contact_scale,
     feasible_torque_scale,
     normal_force_map,
+    normal_forces,
     worst_case_params,
 )
 from atlas_mpc.platform.gantry import (
@@ -72,6 +83,9 @@ RECOVERABILITY_TOL = 1e-9
 #: 1024⁻⁴ ≈ 1e-12 of its length, below 1e-11 m/s² for the default limits.
 RECOVERABILITY_GRID = 1024
 RECOVERABILITY_REFINEMENTS = 4
+#: Least relative margin of every limit with which a request passes without the full
+#: check: far above rounding (1e-15), so the full check would find every limit slack.
+FAST_PATH_SLACK = 1e-9
 
 
 @dataclass(frozen=True)
@@ -147,6 +161,67 @@ class SafetyCheck:
             self.stroke = brake_stroke(k * self.gantry.stroke_G, self.a_brake, self.dt)
             N0, _, G_acc = normal_force_map(self.params, self.model.geometry)
             self._N0, self._G_acc = N0, G_acc
+        self._margins = BufferedFunction(self._margin_function(config.solver.compile))
+
+    def _margin_function(self, compile_: bool) -> ca.Function:
+        """Every limit's relative margin at a request left as it is (module docstring):
+        ``(q, Ω_B, p_G, v_G, a_G, τ, a_cmd) ↦ margins``, each ≥ 0 where the limit holds,
+        written with the model functions the full check uses."""
+        q, om, p, v, a_now, tau, a = (ca.SX.sym(n, k) for n, k in (
+            ("q", 4), ("omega_B", 3), ("p_G", 3), ("v_G", 3), ("a_G", 3), ("tau", 3),
+            ("a_cmd", 3)))  # fmt: skip
+        pp, geo, k = self.params, self.model.geometry, 1.0 - self.margin
+        n_ref = float(np.mean(self._force_map[0]))  # normal forces' scale [N]
+        mu_r = k * pp.friction_coefficient * pp.wheel_radius
+        out = [(k * pp.torque_max - ca.fabs(tau)) / (k * pp.torque_max)]  # motor
+        for a_end in [a] if self.gantry is None else [a, a_now]:
+            centre = normal_forces(pp, geo, ca.DM.zeros(3), a_end)  # contact, τ = 0
+            N = normal_forces(pp, geo, tau, a_end)  # contact and skid at τ
+            out += [(centre - pp.normal_force_min) / n_ref, (N - pp.normal_force_min) / n_ref,
+                    (mu_r * N - ca.fabs(tau)) / (mu_r * n_ref)]  # fmt: skip
+        # the wheel speeds one period ahead (_wheel_speed_scale) at s = 1
+        R = quat_to_rotation(q)
+        KR = ca.mtimes(ca.DM(self._K_exact), R)
+        I_inv = ca.DM(self._I_B_inv)
+        lam0 = -ca.mtimes(I_inv, B.cross(om, ca.mtimes(ca.DM(self._I_B), om)))
+        dlam = ca.mtimes(I_inv, ca.mtimes(R.T, ca.mtimes(ca.DM(self._J_inv_T), tau)))
+        w_now = ca.mtimes(KR, om + self.dt * lam0)
+        W = self.wheel_speed_limit
+        out += [(W - ca.fabs(w_now)) / W, (W - ca.fabs(w_now + self.dt * ca.mtimes(KR, dlam))) / W]
+        if self.gantry is not None:
+            out += self._gantry_margins(p, v, a_now, a)
+        fn = ca.Function("atlas_mpc_safety_margins", [q, om, p, v, a_now, tau, a],
+                         [ca.vertcat(*out)])  # fmt: skip
+        return codegen.compiled(fn) if compile_ else fn
+
+    def _gantry_margins(self, p, v, a_now, a) -> list:
+        """The gantry's margins at ``a`` unclipped: acceleration, velocity one period
+        ahead and recoverability of the next state (:meth:`_check_gantry`)."""
+        amax, dt = ca.DM(self.acceleration_max), self.dt
+        z, w = lag_augmented(p, v, a_now, self.gantry.lag_time_constant)
+        vmax = ca.DM(self.velocity_max)
+        p1, v1 = double_integrator_step(z, w, a, dt)
+        rec = recoverability(p1, v1, self.stroke, self.a_brake)
+        rec_ref = ca.DM(np.tile(2.0 * self.a_brake * self.stroke, 2))
+        return [(amax - ca.fabs(a)) / amax, ((vmax - w) / dt - a) / amax,
+                (a + (vmax + w) / dt) / amax, (RECOVERABILITY_TOL - rec) / rec_ref]  # fmt: skip
+
+    def _unchanged(self, state: PlatformState, tau, accel_G) -> SafeCommand | None:
+        """The request as it is, where every limit holds with slack at it (module
+        docstring); None where the full check must decide."""
+        tau = np.asarray(tau, dtype=float).ravel()
+        # without the gantry its command is ignored (the full check sends zeros)
+        no_accel = accel_G is None or self.gantry is None
+        a = np.zeros(3) if no_accel else np.asarray(accel_G, dtype=float).ravel()
+        if tau.shape != (3,) or a.shape != (3,):
+            return None
+        try:
+            (m,) = self._margins(state.q, state.omega_B, state.p_G, state.v_G, state.a_G, tau, a)
+        except ValueError:  # a state of the wrong shape: the full check says what it is
+            return None
+        if not m.min() >= FAST_PATH_SLACK:  # (a NaN anywhere fails this too)
+            return None
+        return SafeCommand(tau=tau, accel_G=a, limited=False)
 
     def _wheel_speed_scale(self, q: np.ndarray, omega_B: np.ndarray, tau: np.ndarray) -> float:
         """Largest ``s ∈ [0, 1]`` keeping ``|ω(t + dt)| ≤ limit`` (``-1``: not even s = 0)."""
@@ -280,6 +355,13 @@ class SafetyCheck:
         self, state: PlatformState, tau: np.ndarray, accel_G: np.ndarray | None = None
     ) -> SafeCommand:
         """The command to send for the request ``(tau, accel_G)`` at the measured state."""
+        fast = self._unchanged(state, tau, accel_G)
+        return fast if fast is not None else self.full_check(state, tau, accel_G)
+
+    def full_check(
+        self, state: PlatformState, tau: np.ndarray, accel_G: np.ndarray | None = None
+    ) -> SafeCommand:
+        """:meth:`check` without its fast path: every step of the module docstring."""
         q, omega_B = state.q, state.omega_B
         tau = np.asarray(tau, dtype=float).ravel()
         if tau.shape != (3,) or not np.all(np.isfinite(tau)):

@@ -46,7 +46,8 @@ def lag_augmented(
 ) -> tuple[np.ndarray, np.ndarray]:
     """``(z, w) = (p + T v, v + T a)``, the states the double integrator tracks exactly
     for a plant with servo lag ``T`` [s] (module docstring)."""
-    p, v, a = (np.asarray(x, dtype=float) for x in (p, v, a))
+    if not B.is_symbolic(p, v, a):
+        p, v, a = (np.asarray(x, dtype=float) for x in (p, v, a))
     return p + lag * v, v + lag * a
 
 
