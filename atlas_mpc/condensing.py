@@ -366,15 +366,18 @@ class CondensedQp:
         dual = np.zeros(self.n_rows) if self._dual is None else self._dual
         added = np.zeros(self.n_rows, dtype=bool)
         iterations, flag, rounds = 0, 0, 0
+        rows, new = np.zeros(0, dtype=np.intp), np.flatnonzero(watch)
         while True:
             ta = time.perf_counter()
-            rows = np.flatnonzero(watch)
-            if rows.size == 0:
+            if rows.size + new.size == 0:
                 # the unconstrained step violates no row (those it does are watched)
                 flag, dU, dual = 1, -x_free, np.zeros(self.n_rows)
                 break
-            # (C_W U⁻¹)ᵀ = U⁻ᵀ C_Wᵀ, a triangular solve
-            M = _blas.dtrsm(1.0, U, C[rows].T, side=0, lower=0, trans_a=1).T
+            # (C_W U⁻¹)ᵀ = U⁻ᵀ C_Wᵀ, a triangular solve, for the rows new to this round
+            # (the earlier rounds' rows keep theirs; DAQP takes the rows in any order)
+            M_new = _blas.dtrsm(1.0, U, C[new].T, side=0, lower=0, trans_a=1).T
+            M = M_new if rows.size == 0 else np.vstack([M, M_new])
+            rows = np.concatenate([rows, new])
             tb = time.perf_counter()
             t_cond += tb - ta
             kw = {"iter_limit": self.max_iter, "dual_start": dual[rows]}
@@ -408,6 +411,7 @@ class CondensedQp:
                 break
             watch |= violated
             added |= violated
+            new = np.flatnonzero(violated)
         if flag in (1, 2) and rows.size == 0:
             dw = self._products(C, dU, add_t=True)[0]
         return self._result(flag, dual, added, dw if flag in (1, 2) else None, rows,
