@@ -25,9 +25,15 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-#: -O1 compiles the full-model QP data in about 75 s (gcc, 2 cores) and runs it
-#: about 2.3× faster than CasADi's virtual machine; -O2/-O3 compile much longer.
-DEFAULT_FLAGS = ("-O1",)
+#: -O1 compiles the full-model QP data in about 28 s (gcc 12, 2 cores) and runs it about
+#: 2.3× faster than CasADi's virtual machine; -O2 compiles in 50 s for 3 % more speed.
+#: -march=native costs no compile time and runs it in 63 against 79 µs (AVX2); such a
+#: library is cached per CPU (host_signature), and where the compiler refuses the flag
+#: the build is tried again without it.
+DEFAULT_FLAGS = ("-O1", "-march=native")
+
+#: Flags that make a library specific to the machine that built it.
+_NATIVE = ("-march=native", "-mtune=native", "-mcpu=native")
 
 
 def cache_dir() -> Path:
@@ -109,8 +115,7 @@ def compiled_library(name: str, source: bytes, flags: tuple[str, ...]) -> Path |
         return "no C compiler found"
     # a library built for this CPU (-march=native) is keyed by the CPU as well: a cache
     # shared between machines never hands it to another one
-    host = host_signature() if any(f.startswith(("-march=native", "-mtune=native"))
-                                   for f in flags) else ""  # fmt: skip
+    host = host_signature() if any(f in _NATIVE for f in flags) else ""
     key = hashlib.sha256(source + repr((flags, ca.__version__, host)).encode()).hexdigest()[:16]
     lib = cache_dir() / f"{name}-{key}.so"
     if _verified(lib):
@@ -121,6 +126,10 @@ def compiled_library(name: str, source: bytes, flags: tuple[str, ...]) -> Path |
         problem = _build(cc, flags, src, lib, tmp)  # missing, or corrupt: (re)built
     if problem is None and not _verified(lib):
         problem = f"the cached {lib} does not match its checksum"
+    if problem is not None and host:  # a compiler without -march=native: without it
+        portable = tuple(f for f in flags if f not in _NATIVE)
+        again = compiled_library(name, source, portable)
+        return again if not isinstance(again, str) else f"compiling {name} failed ({problem})"
     return lib if problem is None else f"compiling {name} failed ({problem})"
 
 

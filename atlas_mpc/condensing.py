@@ -366,7 +366,7 @@ class CondensedQp:
         dual = np.zeros(self.n_rows) if self._dual is None else self._dual
         added = np.zeros(self.n_rows, dtype=bool)
         iterations, flag, rounds = 0, 0, 0
-        rows, new = np.zeros(0, dtype=np.intp), np.flatnonzero(watch)
+        rows, new, M = np.zeros(0, dtype=np.intp), np.flatnonzero(watch), None
         while True:
             ta = time.perf_counter()
             if rows.size + new.size == 0:
@@ -376,7 +376,7 @@ class CondensedQp:
             # (C_W U⁻¹)ᵀ = U⁻ᵀ C_Wᵀ, a triangular solve, for the rows new to this round
             # (the earlier rounds' rows keep theirs; DAQP takes the rows in any order)
             M_new = _blas.dtrsm(1.0, U, C[new].T, side=0, lower=0, trans_a=1).T
-            M = M_new if rows.size == 0 else np.vstack([M, M_new])
+            M = M_new if M is None else np.vstack([M, M_new])
             rows = np.concatenate([rows, new])
             tb = time.perf_counter()
             t_cond += tb - ta
