@@ -6,8 +6,10 @@ buffers: ``T`` and ``t`` are the condensing's own arrays, so the step's expansio
 ``Δw = T ΔU + t`` reads what the kernel wrote. It walks the stage structure the NumPy
 code leaves to dense products: each row of ``T`` is written only up to the inputs it
 can depend on (``Δx_k`` on ``Δu_0 … Δu_{k−1}``), ``A_k`` is applied by its nonzeros,
-``S T`` runs over ``S``'s nonzeros and those prefixes, and ``R_cᵀ R_c`` over the rows'
-prefixes, four rows at a time.
+``S T`` runs over ``S``'s nonzeros and those prefixes. ``R_cᵀ R_c`` uses that most
+residuals depend on a few of the input channels (a gantry axis alone, the three
+torques): rows with the same channels are taken four at a time, in channel-major
+order, over those channels' blocks only, and the result is reordered into ``H``.
 
 The kernel is built once per source and flags into the compile cache
 (:func:`atlas_mpc.codegen.compiled_library`) and loaded with :mod:`ctypes`; its one
@@ -35,13 +37,14 @@ _INT, _DOUBLE, _IN_INT, _IN, _OUT = "int", "double", "const int *", "const doubl
 #: The kernel's argument, field by field (name, C type), in the struct's order.
 FIELDS: tuple[tuple[str, str], ...] = (
     *((n, _INT) for n in ("N", "nx", "nu", "n_w", "n_S", "n_r", "n_jr", "n_a", "n_path",
-                          "n_rows")),
+                          "n_rows", "n_groups")),
     ("rho", _DOUBLE),
     *((n, _IN_INT) for n in ("ax_ptr", "ax_i", "ax_j", "ax_nz", "bu_ptr", "bu_i", "bu_j",
                              "bu_nz", "x_start", "dyn_rows", "init_rows", "s_ptr", "s_col",
-                             "s_src", "t_len", "p_len", "h_order", "path_rows", "sel")),
+                             "s_src", "t_len", "p_len", "g_rows", "g_mask", "g_k", "h_perm",
+                             "path_rows", "sel")),
     *((n, _IN) for n in ("lbg", "lo_const", "hi_const", "jr_nz", "r", "a_nz", "g", "w")),
-    *((n, _OUT) for n in ("T", "t", "P", "off", "H", "q", "lo", "hi")),
+    *((n, _OUT) for n in ("T", "t", "P", "off", "H", "q", "lo", "hi", "H_ch", "rbuf")),
 )  # fmt: skip
 
 _CTYPES = {_INT: ctypes.c_int, _DOUBLE: ctypes.c_double}
@@ -83,7 +86,7 @@ class CompiledCondensing:
         outputs = {
             "T": cq._T, "t": cq._t, "P": np.zeros((n_S, M)), "off": np.zeros(n_S),
             "H": self.H, "q": np.zeros(M), "lo": np.zeros(cq.n_rows),
-            "hi": np.zeros(cq.n_rows),
+            "hi": np.zeros(cq.n_rows), "H_ch": np.zeros((M, M)), "rbuf": np.zeros((4, M)),
         }  # fmt: skip
         self.outputs = outputs
         # every array the struct points into is kept here, alive as long as the kernel
@@ -92,7 +95,8 @@ class CompiledCondensing:
             raise ValueError("the condensing's T and t must be C-contiguous")
         sizes = {"N": cq.N, "nx": cq.nx, "nu": cq.nu, "n_w": cq.n_w, "n_S": n_S, "n_r": cq.n_r,
                  "n_jr": cq._jr.nnz, "n_a": cq._n_a, "n_path": cq.path_rows.size,
-                 "n_rows": cq.n_rows, "rho": cq.rho}  # fmt: skip
+                 "n_rows": cq.n_rows, "n_groups": ints["g_k"].size,
+                 "rho": cq.rho}  # fmt: skip
         self._args = _Args(**sizes, **{k: v.ctypes.data for k, v in self._keep.items()})
         self._ref = ctypes.byref(self._args)
         self._rows = self._lib.atlas_rows
@@ -160,13 +164,59 @@ def _layout(cq) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
         "bu_i": (bu_row - x_start[k_b + 1])[order_b], "bu_j": (bu_col % nu)[order_b],
         "bu_nz": cq._bu_nz[order_b], "x_start": x_start, "dyn_rows": cq._dyn_flat,
         "init_rows": cq.init_rows, "s_ptr": S.indptr, "s_col": S.indices, "s_src": s_src,
-        "t_len": t_len, "p_len": p_len, "h_order": np.argsort(p_len[: cq.n_r], kind="stable"),
-        "path_rows": cq.path_rows, "sel": cq._sel,
+        "t_len": t_len, "p_len": p_len, **_groups(cq, p_len), "path_rows": cq.path_rows,
+        "sel": cq._sel,
     }  # fmt: skip
     ints = {k: np.ascontiguousarray(v, dtype=np.intc) for k, v in ints.items()}
     named = (("lbg", pr.lbg), ("lo_const", cq._lo_const), ("hi_const", cq._hi_const))
     doubles = {k: np.ascontiguousarray(v, dtype=float) for k, v in named}
     return ints, doubles
+
+
+def _structure_of_rc(cq) -> np.ndarray:
+    """Which entries of ``R_c = J_r T`` can be nonzero (n_r × N n_u, bool), from the
+    structure of ``A_k``, ``B_k`` and ``J_r`` (the forward recursion on patterns)."""
+    N, nx, nu, pr = cq.N, cq.nx, cq.nu, cq.problem
+    Tb = np.zeros((cq.n_w, N * nu), dtype=bool)
+    for k in range(N):
+        Tb[pr.u_index[k], k * nu + np.arange(nu)] = True
+    Tb.reshape(-1)[cq._bu_T_flat] = True
+    k_a, rem = np.divmod(cq._ax_flat, nx * nx)
+    i_a, j_a = np.divmod(rem, nx)
+    xs = pr.x_index[:, 0]
+    for k in range(N):
+        sel = k_a == k
+        for i, j in zip(i_a[sel], j_a[sel], strict=True):
+            Tb[xs[k + 1] + i] |= Tb[xs[k] + j]
+    Jb = cq._jr.copy()
+    Jb.data = np.ones(Jb.nnz)
+    return (Jb @ Tb.astype(float)) > 0
+
+
+def _groups(cq, p_len) -> dict[str, np.ndarray]:
+    """The rows of ``R_c`` in groups of up to four with the same input channels (the
+    kernel's hessian_channels) and the channel-major position of every input."""
+    N, nu = cq.N, cq.nu
+    if nu > 31:
+        raise ValueError("the kernel takes at most 31 input channels")
+    pattern = _structure_of_rc(cq).reshape(cq.n_r, N, nu).any(axis=1)  # rows × channels
+    mask = pattern @ (1 << np.arange(nu))
+    k = np.asarray(p_len[: cq.n_r]) // nu  # stages in each row's prefix
+    rows, g_mask, g_k = [], [], []
+    for m in np.unique(mask[mask > 0]):
+        members = np.flatnonzero(mask == m)
+        members = members[np.argsort(k[members], kind="stable")]
+        for s in range(0, members.size, 4):
+            grp = members[s : s + 4]
+            rows.append(np.concatenate([grp, np.full(4 - grp.size, -1)]))
+            g_mask.append(m)
+            g_k.append(k[grp].max())
+    cols = np.arange(N * nu)
+    return {
+        "g_rows": np.concatenate(rows) if rows else np.zeros(0),
+        "g_mask": np.array(g_mask), "g_k": np.array(g_k),
+        "h_perm": (cols % nu) * N + cols // nu,  # stage-major input → channel-major
+    }  # fmt: skip
 
 
 def load(cq) -> tuple[CompiledCondensing | None, str]:

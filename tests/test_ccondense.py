@@ -78,11 +78,19 @@ def _close(a, b):
     return float(np.max(np.abs(a[fin] - b[fin])) / max(1.0, np.max(np.abs(b[fin]))))
 
 
-@pytest.mark.parametrize("config", [Config(), fast_config(6)], ids=["default", "N6"])
+def _sphere_only(config):
+    return dataclasses.replace(config, gantry=dataclasses.replace(config.gantry, enabled=False))
+
+
+@pytest.mark.parametrize(
+    "config", [Config(), fast_config(6), _sphere_only(fast_config(5))],
+    ids=["default", "N6", "sphere-N5"],
+)  # fmt: skip
 def test_the_kernel_condenses_to_the_numpy_qp(cache, config):
     """Claim: on the QP data of real linearisation points (the default 6-DOF problem with
-    the gantry, and a short uniform one), the kernel's H (upper triangle), q, rows C,
-    bounds and Δw = T ΔU + t equal the NumPy condensing's within CONDENSE_TOL."""
+    the gantry, a short uniform one and the sphere alone, 3 inputs), the kernel's H
+    (upper triangle), q, rows C, bounds and Δw = T ΔU + t equal the NumPy condensing's
+    within CONDENSE_TOL."""
     pr, be, cn, ck = _pair(config)
     assert ck.kernel is not None, ck.kernel_reason
     for jr, r, a, g, w in _points(pr, be):

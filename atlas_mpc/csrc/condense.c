@@ -70,38 +70,78 @@ static void products(const cond_t *c)
     }
 }
 
+/* The rows of R_c in channel-major order (column c N + j for input c of stage j): a row
+ * depends on a few of the n_u input channels (a gantry axis on its own, the torques
+ * together), each over the stages before its prefix, so it is a few contiguous
+ * segments there. Groups of up to four rows with the same channels (g_rows, padded
+ * with −1; g_mask the channels, g_k the longest prefix in stages) update the blocks of
+ * those channels' pairs in H_ch, which is then reordered into H. */
+static void gather_group(const cond_t *c, int g, double *rb[4], const int *ch, int m)
+{
+    const int M = c->N * c->nu, N = c->N, nu = c->nu, k = c->g_k[g];
+    for (int j = 0; j < 4; ++j) {
+        const int i = c->g_rows[4 * g + j];
+        rb[j] = c->rbuf + (size_t)j * M;
+        for (int x = 0; x < m; ++x) {
+            double *dst = rb[j] + ch[x] * N;
+            if (i < 0) {
+                memset(dst, 0, sizeof(double) * k);
+                continue;
+            }
+            const double *p = c->P + (size_t)i * M + ch[x];
+            for (int s = 0; s < k; ++s)
+                dst[s] = p[(size_t)s * nu];
+        }
+    }
+}
+
+static void hessian_channels(const cond_t *c)
+{
+    const int M = c->N * c->nu, N = c->N;
+    double *Hc = c->H_ch;
+    memset(Hc, 0, sizeof(double) * M * M);
+    for (int g = 0; g < c->n_groups; ++g) {
+        int ch[32], m = 0;
+        for (int x = 0; x < c->nu; ++x)
+            if ((c->g_mask[g] >> x) & 1)
+                ch[m++] = x;
+        double *rb[4];
+        gather_group(c, g, rb, ch, m);
+        const int k = c->g_k[g];
+        for (int xb = 0; xb < m; ++xb)
+            for (int xa = 0; xa <= xb; ++xa) {
+                const int ca = ch[xa] * N, cb = ch[xb] * N;
+                for (int b = 0; b < k; ++b) {
+                    const double f0 = rb[0][cb + b], f1 = rb[1][cb + b];
+                    const double f2 = rb[2][cb + b], f3 = rb[3][cb + b];
+                    const double *r0 = rb[0] + ca, *r1 = rb[1] + ca;
+                    const double *r2 = rb[2] + ca, *r3 = rb[3] + ca;
+                    double *h = Hc + (size_t)(cb + b) * M + ca;
+                    const int top = xa == xb ? b + 1 : k;
+                    for (int a = 0; a < top; ++a)
+                        h[a] += f0 * r0[a] + f1 * r1[a] + f2 * r2[a] + f3 * r3[a];
+                }
+            }
+    }
+}
+
 static void cost(const cond_t *c)
 {
     const int M = c->N * c->nu;
     double *H = c->H, *q = c->q;
+    const double *Hc = c->H_ch;
+    hessian_channels(c);
     memset(H, 0, sizeof(double) * M * M);
-    memset(q, 0, sizeof(double) * M);
-    /* H += R_gᵀ R_g over groups of four rows (h_order: by prefix length); column b of
-     * the upper triangle is contiguous, so each group's update streams through it */
-    for (int s = 0; s < c->n_r; s += 4) {
-        const double *r[4];
-        double use[4];
-        int len = 0;
-        for (int j = 0; j < 4; ++j) { /* a short last group repeats a row, weighted 0 */
-            const int i = c->h_order[s + j < c->n_r ? s + j : s];
-            r[j] = c->P + (size_t)i * M;
-            use[j] = s + j < c->n_r ? 1.0 : 0.0;
-            if (c->p_len[i] > len)
-                len = c->p_len[i];
+    for (int b = 0; b < M; ++b) { /* H = 2 R_cᵀ R_c + ρ I, upper triangle, stage order */
+        const int pb = c->h_perm[b];
+        for (int a = 0; a <= b; ++a) {
+            const int pa = c->h_perm[a];
+            const int lo = pa < pb ? pa : pb, hi = pa < pb ? pb : pa;
+            H[(size_t)b * M + a] = 2.0 * Hc[(size_t)hi * M + lo];
         }
-        for (int b = 0; b < len; ++b) {
-            const double f0 = use[0] * r[0][b], f1 = use[1] * r[1][b];
-            const double f2 = use[2] * r[2][b], f3 = use[3] * r[3][b];
-            double *h = H + (size_t)b * M;
-            for (int a = 0; a <= b; ++a)
-                h[a] += f0 * r[0][a] + f1 * r[1][a] + f2 * r[2][a] + f3 * r[3][a];
-        }
-    }
-    for (int b = 0; b < M; ++b) {
-        for (int a = 0; a <= b; ++a)
-            H[(size_t)b * M + a] *= 2.0;
         H[(size_t)b * M + b] += c->rho;
     }
+    memset(q, 0, sizeof(double) * M);
     for (int i = 0; i < c->n_r; ++i) { /* q = 2 R_cᵀ r_c */
         const double rc = 2.0 * (c->r[i] + c->off[i]);
         const double *p = c->P + (size_t)i * M;
