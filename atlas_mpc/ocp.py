@@ -274,7 +274,15 @@ class MpcProblem:
         t_new = np.minimum(T + 1, T[-1])
         i = np.clip(np.searchsorted(T, t_new, side="right") - 1, 0, len(T) - 2)
         theta = (t_new - T[i]) / (T[i + 1] - T[i])
-        object.__setattr__(self, "_shift", (i, theta))
+        # as flat maps over w: every entry gathered from its source (an input from the
+        # interval in force, anything else from itself), then the states interpolated
+        src = np.arange(int(self.w.numel()))
+        if self.u_index.size:
+            src[self.u_index] = self.u_index[np.minimum(i[:-1], self.horizon_steps - 1)]
+        x_at = self.x_index.ravel()
+        x_lo, x_hi = self.x_index[i].ravel(), self.x_index[i + 1].ravel()
+        theta_x = np.repeat(theta, self.x_index.shape[1])
+        object.__setattr__(self, "_shift", (src, x_at, x_lo, x_hi, 1.0 - theta_x, theta_x))
         object.__setattr__(self, "node_periods", T)
 
     @property
@@ -359,11 +367,9 @@ class MpcProblem:
         in force at its new start. On a uniform grid of one control period per interval
         this moves every stage one forward."""
         wopt = np.asarray(wopt, dtype=float).ravel()
-        i, theta = self._shift
-        xs = wopt[self.x_index]
-        w = wopt.copy()
-        w[self.x_index] = (1 - theta)[:, None] * xs[i] + theta[:, None] * xs[i + 1]
-        w[self.u_index] = wopt[self.u_index[np.minimum(i[:-1], self.horizon_steps - 1)]]
+        src, x_at, x_lo, x_hi, w_lo, w_hi = self._shift
+        w = wopt[src]
+        w[x_at] = w_lo * wopt[x_lo] + w_hi * wopt[x_hi]
         return w
 
     def interval_at(self, periods: int) -> int:
