@@ -82,6 +82,23 @@ class Plant:
         self._compile = config.solver.compile  # the rk4 step as C, through the cache
         self._rk4: dict[float, BufferedFunction] = {}  # one function per period length
         self._N0, self._G, self._G_acc = normal_force_map(self.params, self.model.geometry)
+        self._outputs: BufferedFunction | None = None  # built on first use (outputs())
+
+    def outputs(self, q, omega_B, tau, accel_centre_G) -> tuple[np.ndarray, np.ndarray]:
+        """The recorded outputs of a state: the wheel speeds [rad/s] and the specific
+        force at the head ``f_B`` [m/s², B] under the transmitted torques ``tau`` [N·m]
+        and the centre acceleration [m/s², G]. One compiled function of the model's own
+        (eq 11, eq 18–21, docs/design.md §5), built on first use."""
+        if self._outputs is None:
+            q_, w_, t_, a_ = (ca.SX.sym(n, k) for n, k in
+                              (("q", 4), ("omega_B", 3), ("tau", 3), ("a_G", 3)))  # fmt: skip
+            m = self.model
+            f_B = m.specific_force_head(q_, w_, m.forward_dynamics(q_, w_, t_), a_)
+            fn = ca.Function("plant_outputs", [q_, w_, t_, a_],
+                             [m.wheel_speeds_from_body_rate(q_, w_), f_B])  # fmt: skip
+            self._outputs = BufferedFunction(compiled(fn) if self._compile else fn)
+        ws, f = self._outputs(q, omega_B, tau, accel_centre_G)
+        return ws.copy(), f.copy()
 
     def traction(self, tau_cmd: np.ndarray, accel_centre_G: np.ndarray | None = None) -> Traction:
         """Transmitted torques for a command (motor saturation, then skid), with the
@@ -321,7 +338,7 @@ class RunRecorder:
         if plant.gantry is None:
             a_cmd = np.zeros(3)
         tr = plant.traction(tau_cmd, st.a_G)
-        alpha_B = plant.model.forward_dynamics(st.q, st.omega_B, tr.tau)
+        wheel_speeds, f_B = plant.outputs(st.q, st.omega_B, tr.tau, st.a_G)
         r["q"].append(st.q)
         r["omega_B"].append(st.omega_B)
         r["gantry_p"].append(st.p_G)
@@ -331,8 +348,8 @@ class RunRecorder:
         r["tau_applied"].append(tr.tau)
         r["normal"].append(tr.normal)
         r["gantry_a_cmd"].append(np.asarray(a_cmd, float))
-        r["wheel_speeds"].append(plant.model.wheel_speeds_from_body_rate(st.q, st.omega_B))
-        r["f_B"].append(plant.model.specific_force_head(st.q, st.omega_B, alpha_B, st.a_G))
+        r["wheel_speeds"].append(wheel_speeds)
+        r["f_B"].append(f_B)
         r["skidding"].append(tr.skidding)
         r["saturated"].append(tr.saturated)
         if cs is None:

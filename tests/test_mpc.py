@@ -190,6 +190,32 @@ def test_traction_fast_path_equals_the_active_set_law():
     assert 200 < fast < 1800  # both paths were exercised
 
 
+@pytest.mark.parametrize("head", [0.0, 0.5], ids=["centre", "head-offset"])
+def test_the_plant_records_what_the_model_functions_give(head):
+    """Claim: the plant's compiled outputs (wheel speeds, the head's specific force) equal
+    the NumPy model functions they are built from (eq 11, eq 18–21, design §5), to
+    rounding, over 200 random states, torques and centre accelerations."""
+    import dataclasses
+
+    base = Config()
+    cfg = dataclasses.replace(
+        base, platform=dataclasses.replace(base.platform, head_offset=(0.0, 0.0, head))
+    )
+    plant = Plant(cfg)
+    m = plant.model
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        w, tau, a = rng.normal(size=3), rng.normal(scale=60.0, size=3), rng.normal(size=3)
+        ws, f_B = plant.outputs(q, w, tau, a)
+        alpha = m.forward_dynamics(q, w, tau)
+        np.testing.assert_allclose(ws, m.wheel_speeds_from_body_rate(q, w), rtol=1e-13, atol=1e-13)
+        np.testing.assert_allclose(
+            f_B, m.specific_force_head(q, w, alpha, a), rtol=1e-13, atol=1e-13
+        )
+
+
 def _braking(horizon_steps: int, preview: str) -> float:
     d = car_braking(decel=8.0, speed_kmh=60.0)
     keep = d["t"] <= 5.0 + 1e-9
