@@ -57,10 +57,16 @@ def dot(a: Any, b: Any) -> Any:
     return float(np.dot(np.asarray(a, dtype=float).ravel(), np.asarray(b, dtype=float).ravel()))
 
 
+#: Types whose values are one number each (the quaternion algebra's common case).
+_SCALARS = (float, int, np.float64)
+
+
 def vertcat(*items: Any) -> Any:
     """Stack scalars or vectors into one vector."""
     if is_symbolic(*items):
         return ca.vertcat(*[_col(i) for i in items])
+    if all(type(i) in _SCALARS for i in items):  # numbers only: one array at once
+        return np.array(items, dtype=float)
     return np.concatenate([np.atleast_1d(np.asarray(i, dtype=float)).ravel() for i in items])
 
 

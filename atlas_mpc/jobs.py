@@ -163,8 +163,30 @@ def closed_loop(
         from atlas_mpc.optimum import optimum_run
 
         return optimum_run(config, profile, progress=progress)
-    ctrl = make_controller(controller, config)
+    ctrl = _reused_mpc(config) if controller == "mpc" else make_controller(controller, config)
     return simulate(config, profile, ctrl, progress=progress)
+
+
+#: The last configuration's MPC problem and solver in this process. Every task of a
+#: batch job (compare, batch, omct) builds the same NLP, 1–2 s each, so a worker
+#: builds it once; the solver is reset for each run (closed_loop runs one at a time).
+_MPC_BUILT: dict[Config, tuple] = {}
+
+
+def _reused_mpc(config: Config):
+    """An MPC controller for ``config`` on this process's problem and solver of that
+    configuration, built by the first call (a new one for another configuration)."""
+    from atlas_mpc.controllers.mpc import MpcController
+
+    built = _MPC_BUILT.get(config)
+    if built is None:
+        ctrl = MpcController(config)
+        _MPC_BUILT.clear()
+        _MPC_BUILT[config] = (ctrl.problem, ctrl.solver)
+        return ctrl
+    problem, solver = built
+    solver.reset()
+    return MpcController(config, problem=problem, solver=solver)
 
 
 def washout_run(config: Config, profile: Profile) -> SimulationResult:

@@ -59,8 +59,9 @@ def quat_normalize(q: Any) -> Any:
 def quat_from_axis_angle(axis: Any, angle: float) -> np.ndarray:
     """Unit quaternion of a rotation by ``angle`` [rad] about ``axis`` (NumPy)."""
     a = np.asarray(axis, dtype=float)
-    a = a / np.linalg.norm(a)
-    return np.concatenate([[np.cos(angle / 2)], np.sin(angle / 2) * a])
+    a = a / np.sqrt(a @ a)  # np.linalg.norm's own sum, without its overhead
+    s = np.sin(angle / 2)
+    return np.array([np.cos(angle / 2), s * a[0], s * a[1], s * a[2]])
 
 
 def quat_to_rotation_vector(q: Any) -> np.ndarray:

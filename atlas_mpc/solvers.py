@@ -111,6 +111,10 @@ class NlpSolver:
                 f"IPOPT refused the solver settings: {_casadi_message(exc)}", field="solver"
             ) from None
 
+    def reset(self) -> None:
+        """Nothing to forget: IPOPT keeps no state between calls (the warm start comes
+        with each call)."""
+
     def solve(
         self,
         p: np.ndarray,
@@ -208,6 +212,16 @@ class RtiSolver:
     def dense(self) -> bool:
         """The condensed (DAQP) back-end."""
         return self.backend.name == "daqp"
+
+    def reset(self) -> None:
+        """Forget every earlier call: the back-end's warm start and failed QPs, and the
+        per-call profile (a solver reused for another run starts as a new one)."""
+        from atlas_mpc.qp import FailedQps
+
+        self.backend.reset()
+        self.backend.failed = FailedQps()
+        for v in self.profile.values():
+            v.clear()
 
     def solve(
         self,

@@ -216,6 +216,33 @@ def test_the_plant_records_what_the_model_functions_give(head):
         )
 
 
+def test_a_batch_worker_reuses_the_mpc_build_and_runs_as_new():
+    """Claim: a batch worker's second run of a configuration reuses the first's problem
+    and solver (not rebuilt), starts clean (no failed QP or profile of the first run)
+    and computes bit for bit what a freshly built controller computes; another
+    configuration gets its own build."""
+    from atlas_mpc import jobs
+    from atlas_mpc.qp import SavedQp
+
+    cfg = fast_config(6)
+    prof = roll_step_profile(duration=1.0)
+    jobs._MPC_BUILT.clear()
+    first = jobs._reused_mpc(cfg)
+    simulate(cfg, prof, first)
+    assert first.solver.profile["qp_s"]
+    first.solver.backend.failed.add(SavedQp.__new__(SavedQp))  # a failure of run 1
+    second = jobs._reused_mpc(cfg)
+    assert second.solver is first.solver and second.problem is first.problem
+    assert not second.failed_qps() and not second.solver.profile["qp_s"]
+    reused = simulate(cfg, prof, second)
+    fresh = simulate(cfg, prof, MpcController(cfg))
+    np.testing.assert_array_equal(reused.tau_cmd, fresh.tau_cmd)
+    np.testing.assert_array_equal(reused.gantry_a_cmd, fresh.gantry_a_cmd)
+    other = jobs._reused_mpc(fast_config(5))
+    assert other.solver is not first.solver
+    jobs._MPC_BUILT.clear()
+
+
 def _braking(horizon_steps: int, preview: str) -> float:
     d = car_braking(decel=8.0, speed_kmh=60.0)
     keep = d["t"] <= 5.0 + 1e-9
