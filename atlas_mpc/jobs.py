@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
+import hashlib
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -291,6 +293,18 @@ def _inputs(
     return stems
 
 
+@functools.cache
+def code_digest() -> str:
+    """SHA-256 of the package's own source (every ``.py`` and ``.c`` file under
+    ``atlas_mpc/``, by relative path): the code a resumed job must share with the
+    interrupted one, also in a checkout whose version number does not change."""
+    root = Path(__file__).resolve().parent
+    h = hashlib.sha256()
+    for f in sorted(p for p in root.rglob("*") if p.suffix in (".py", ".c") and p.is_file()):
+        h.update(str(f.relative_to(root)).encode() + b"\0" + f.read_bytes() + b"\0")
+    return h.hexdigest()[:16]
+
+
 def _signature(job: str, config: Config, stems: dict[str, Input], **options) -> dict:
     """What a resumed job must share with the interrupted one (the inputs by the
     SHA-256 of the bytes read)."""
@@ -298,8 +312,8 @@ def _signature(job: str, config: Config, stems: dict[str, Input], **options) -> 
 
     inputs = {stem: p.sha256 if isinstance(p, Profile) else p
               for stem, p in stems.items()}  # fmt: skip
-    return {"job": job, "version": __version__, "config": config.to_dict(), "inputs": inputs,
-            "options": options}  # fmt: skip
+    return {"job": job, "version": __version__, "code": code_digest(),
+            "config": config.to_dict(), "inputs": inputs, "options": options}  # fmt: skip
 
 
 def compare(
@@ -568,7 +582,7 @@ def omct(
     amp = {f"{c}/{r}/{w:.4g}": settings.amplitudes.get(point_key(r, w)) for c, r, w in points}
     tasks = {f"{c}/{r}/{w:.4g}": (cfg, c, r, w, settings.keep_runs, amp[f"{c}/{r}/{w:.4g}"])
              for c, r, w in points}  # fmt: skip
-    sig = {"job": "omct", "version": __version__, "config": cfg.to_dict(),
+    sig = {"job": "omct", "version": __version__, "code": code_digest(), "config": cfg.to_dict(),
            "points": list(tasks), "keep_runs": settings.keep_runs, "amplitudes": amp}  # fmt: skip
     store = ResumeStore(out_dir, sig)
     with executor(settings.workers, scheduler, dask) as ex:

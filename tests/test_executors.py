@@ -262,3 +262,18 @@ def test_no_process_outlives_sigkill_of_compare(tmp_path, delay):
     while _group_alive(proc.pid) and time.monotonic() < deadline:
         time.sleep(0.2)
     assert _group_alive(proc.pid) == []
+
+
+def test_a_rerun_on_changed_code_is_refused_naming_it(tmp_path, monkeypatch):
+    """Claim: the resume signature holds a digest of the package's source, so a job
+    interrupted before a code change (the same version number, as in a checkout) is not
+    finished with the new code: the rerun is refused naming the code."""
+    from atlas_mpc import jobs
+
+    profs = _profiles(tmp_path, 1)
+    sig = jobs._signature("batch", _cfg(), {"roll_0": "x"})
+    assert sig["code"] == jobs.code_digest() and len(sig["code"]) == 16
+    ResumeStore(tmp_path / "b", {**sig, "code": "0" * 16})  # the interrupted job's
+    monkeypatch.setattr(jobs, "_signature", lambda *a, **k: sig)
+    with pytest.raises(AtlasMpcError, match=r"code: '0{16}' → '[0-9a-f]{16}'"):
+        batch(profs, out_dir=tmp_path / "b", config=_cfg(), workers=1)
