@@ -10,8 +10,8 @@ import pytest
 
 matplotlib.use("Agg")
 os.environ.setdefault("MPLBACKEND", "Agg")
-# Never wait for a C compiler in the suite (test_codegen compiles a tiny function
-# with the switch turned back on).
+# Never wait for a C compiler in the suite (the `cache` fixture turns the switch back
+# on where a test compiles).
 os.environ["ATLAS_MPC_COMPILE"] = "0"
 
 from atlas_mpc.config import PlatformParams
@@ -19,6 +19,18 @@ from atlas_mpc.platform import AtlasPlatform
 
 #: Tolerance for identities that hold to rounding error.
 EXACT_TOL = 1e-10
+
+
+@pytest.fixture
+def cache(tmp_path, monkeypatch):
+    """A fresh compile cache with compilation on (skipped without a C compiler)."""
+    from atlas_mpc import codegen
+
+    if codegen.find_compiler() is None:
+        pytest.skip("no C compiler")
+    monkeypatch.setenv("ATLAS_MPC_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setenv("ATLAS_MPC_COMPILE", "1")
+    return tmp_path / "cache"
 
 
 @pytest.fixture

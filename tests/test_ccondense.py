@@ -29,15 +29,6 @@ STEP_TOL = 1e-9
 E_TOL = 0.01
 
 
-@pytest.fixture
-def cache(tmp_path, monkeypatch):
-    if codegen.find_compiler() is None:
-        pytest.skip("no C compiler")
-    monkeypatch.setenv("ATLAS_MPC_CACHE", str(tmp_path / "cache"))
-    monkeypatch.setenv("ATLAS_MPC_COMPILE", "1")
-    return tmp_path / "cache"
-
-
 def _pair(config):
     """A problem's back-end (uncompiled QP data) and its condensing with and without
     the kernel."""

@@ -9,15 +9,6 @@ import pytest
 from atlas_mpc import codegen
 
 
-@pytest.fixture
-def cache(tmp_path, monkeypatch):
-    if codegen.find_compiler() is None:
-        pytest.skip("no C compiler")
-    monkeypatch.setenv("ATLAS_MPC_CACHE", str(tmp_path / "cache"))
-    monkeypatch.setenv("ATLAS_MPC_COMPILE", "1")
-    return tmp_path / "cache"
-
-
 def _fn():
     x = ca.SX.sym("x", 2)
     return ca.Function("atlas_test_fn", [x], [ca.sin(x) * 3.0])
