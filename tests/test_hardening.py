@@ -637,6 +637,10 @@ def test_package_lists_every_subpackage_and_ships_the_profiles():
     )
     assert "*.csv" in meta["tool"]["setuptools"]["package-data"]["atlas_mpc.cueing_profiles"]
     assert (PROFILE_DIR / "car_braking_emergency.csv").is_file()
+    # the condensing kernel's C source is read at run time: it ships as package data
+    data = meta["tool"]["setuptools"]["package-data"]["atlas_mpc"]
+    shipped = {p for pattern in data for p in (REPO / "atlas_mpc").glob(pattern)}
+    assert REPO / "atlas_mpc" / "csrc" / "condense.c" in shipped
 
 
 def test_cue_runs_from_any_directory(tmp_path, monkeypatch):
