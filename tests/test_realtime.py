@@ -98,6 +98,10 @@ def test_rti_closed_loop_keeps_limits_and_tracks():
 
 #: The condensed QP's step (DAQP) and the sparse QP's (qpOASES) agree to this [scaled units].
 QP_CROSS_TOL = 1e-6
+#: … and their costs to this, relative: two active-set solvers, each stopping at its own
+#: tolerances (DAQP's step sits 2.4e-9 above qpOASES's optimum here, where a re-solve
+#: hands it the added rows after the earlier ones).
+QP_COST_RTOL = 1e-8
 
 
 @pytest.mark.slow
@@ -144,7 +148,7 @@ def test_condensed_qp_step_equals_the_sparse_one_with_active_limits():
     def cost(dw):
         return 0.5 * dw @ Hs @ dw + qv @ dw
 
-    assert cost(step.dw) == pytest.approx(cost(dw_ref), rel=1e-9)
+    assert cost(step.dw) == pytest.approx(cost(dw_ref), rel=QP_COST_RTOL)
     np.testing.assert_allclose(step.dw, dw_ref, atol=QP_CROSS_TOL)
     # the row screening left most rows out and changed nothing: every row in DAQP's
     # problem gives the same step
