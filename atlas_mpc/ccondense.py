@@ -132,12 +132,10 @@ class CompiledCondensing:
 def _layout(cq) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
     """The kernel's constant index arrays (int32) and constant doubles, from the
     condensing's maps."""
-    pr, N, nx, nu = cq.problem, cq.N, cq.nx, cq.nu
+    pr, N, nu = cq.problem, cq.N, cq.nu
     n_w = cq.n_w
     # A_k by its nonzeros: stage, local row and column, position in A's nonzeros
-    flat = cq._ax_flat
-    k_a, rem = np.divmod(flat, nx * nx)
-    i_a, j_a = np.divmod(rem, nx)
+    k_a, i_a, j_a = _a_entries(cq)
     order = np.lexsort((j_a, i_a, k_a))
     ax_ptr = np.searchsorted(k_a[order], np.arange(N + 1))
     # B_k: its T positions hold the row (in w) and the column (k n_u + j)
@@ -173,16 +171,21 @@ def _layout(cq) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
     return ints, doubles
 
 
+def _a_entries(cq) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Stage, local row and local column of each nonzero of the ``A_k`` blocks."""
+    k, rem = np.divmod(cq._ax_flat, cq.nx * cq.nx)
+    return (k, *np.divmod(rem, cq.nx))
+
+
 def _structure_of_rc(cq) -> np.ndarray:
     """Which entries of ``R_c = J_r T`` can be nonzero (n_r × N n_u, bool), from the
     structure of ``A_k``, ``B_k`` and ``J_r`` (the forward recursion on patterns)."""
-    N, nx, nu, pr = cq.N, cq.nx, cq.nu, cq.problem
+    N, nu, pr = cq.N, cq.nu, cq.problem
     Tb = np.zeros((cq.n_w, N * nu), dtype=bool)
     for k in range(N):
         Tb[pr.u_index[k], k * nu + np.arange(nu)] = True
     Tb.reshape(-1)[cq._bu_T_flat] = True
-    k_a, rem = np.divmod(cq._ax_flat, nx * nx)
-    i_a, j_a = np.divmod(rem, nx)
+    k_a, i_a, j_a = _a_entries(cq)
     xs = pr.x_index[:, 0]
     for k in range(N):
         sel = k_a == k

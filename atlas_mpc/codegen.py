@@ -32,6 +32,10 @@ import numpy as np
 #: the build is tried again without it.
 DEFAULT_FLAGS = ("-O1", "-march=native")
 
+#: :func:`compiled_library`'s reason where ``ATLAS_MPC_COMPILE=0`` turns compilation off
+#: (a choice, not a fault: callers stay silent about it).
+COMPILATION_OFF = "compilation is turned off (ATLAS_MPC_COMPILE=0)"
+
 #: Flags that make a library specific to the machine that built it.
 _NATIVE = ("-march=native", "-mtune=native", "-mcpu=native")
 
@@ -109,7 +113,7 @@ def compiled_library(name: str, source: bytes, flags: tuple[str, ...]) -> Path |
     library's checksum is verified before it is handed out (:func:`_verified`).
     """
     if os.environ.get("ATLAS_MPC_COMPILE", "1") == "0":
-        return "compilation is turned off (ATLAS_MPC_COMPILE=0)"
+        return COMPILATION_OFF
     cc = find_compiler()
     if cc is None:
         return "no C compiler found"

@@ -44,7 +44,7 @@ import scipy.sparse as sp
 from scipy.linalg import blas as _blas
 from scipy.linalg import lapack as _lapack
 
-from atlas_mpc import ccondense
+from atlas_mpc import ccondense, codegen
 from atlas_mpc.ocp import MpcProblem
 
 #: A row left out of the QP counts as violated beyond this (relative to 1 + its bound).
@@ -156,7 +156,7 @@ class CondensedQp:
         self.kernel, self.kernel_reason = None, "not asked for"
         if compiled:
             self.kernel, self.kernel_reason = ccondense.load(self)
-            if self.kernel is None and not self.kernel_reason.startswith("compilation is"):
+            if self.kernel is None and self.kernel_reason != codegen.COMPILATION_OFF:
                 warnings.warn(f"{self.kernel_reason}: the condensing runs in NumPy (slower)",
                               stacklevel=2)  # fmt: skip
 
@@ -302,7 +302,7 @@ class CondensedQp:
                                  "condensed Hessian not positive definite", 0,
                                  time.perf_counter() - t0, 0.0)  # fmt: skip
         x_free, _ = _lapack.dpotrs(U, q, lower=0)  # H⁻¹ q; the unconstrained step is −x_free
-        shift = self._products(C, x_free, add_t=False)[1]
+        shift = self._products(C, x_free, step=False)[1]
         # (np.maximum/np.minimum: the same as np.clip, without its overhead)
         blower = np.minimum(np.maximum(lo + shift, -_DAQP_INF), _DAQP_INF)
         bupper = np.minimum(np.maximum(hi + shift, -_DAQP_INF), _DAQP_INF)
@@ -404,7 +404,7 @@ class CondensedQp:
             dual[rows] = info["lam"]
             dU = _blas.dtrsv(U, np.asarray(v, float), lower=0) - x_free  # U⁻¹ v − H⁻¹ q
             # every row at the step: a violated one joins the QP, which is solved again
-            dw, cv = self._products(C, dU, add_t=True)
+            dw, cv = self._products(C, dU, step=True)
             violated = ((cv < lo - tol) | (cv > hi + tol)) & ~watch
             t_cond += time.perf_counter() - tc
             if not np.any(violated):
@@ -413,17 +413,18 @@ class CondensedQp:
             added |= violated
             new = np.flatnonzero(violated)
         if flag in (1, 2) and rows.size == 0:
-            dw = self._products(C, dU, add_t=True)[0]
+            dw = self._products(C, dU, step=True)[0]
         return self._result(flag, dual, added, dw if flag in (1, 2) else None, rows,
                             iterations, rounds, t_cond, t_qp)  # fmt: skip
 
-    def _products(self, C, x, add_t: bool) -> tuple[np.ndarray, np.ndarray]:
-        """``(T x (+ t), C x)``: by the kernel where there is one (through ``S``'s
-        nonzeros, :meth:`CompiledCondensing.rows`), else the dense products."""
+    def _products(self, C, x, step: bool) -> tuple[np.ndarray | None, np.ndarray]:
+        """``(T x + t, C x)`` with ``step`` (``x`` a step ``ΔU``), else ``(None, C x)``: by
+        the kernel where there is one (through ``S``'s nonzeros,
+        :meth:`CompiledCondensing.rows`), else the dense products."""
         if self.kernel is not None:
-            return self.kernel.rows(x, add_t)
-        y = self._T @ x
-        return (y + self._t if add_t else y), C @ x
+            y, v = self.kernel.rows(x, step)
+            return (y if step else None), v
+        return (self._T @ x + self._t if step else None), C @ x
 
     def _result(self, flag, dual, added, dw, rows, iterations, rounds, t_cond, t_qp):
         success = flag in (1, 2)

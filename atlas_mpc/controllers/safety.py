@@ -180,14 +180,9 @@ class SafetyCheck:
             out += [(centre - pp.normal_force_min) / n_ref, (N - pp.normal_force_min) / n_ref,
                     (mu_r * N - ca.fabs(tau)) / (mu_r * n_ref)]  # fmt: skip
         # the wheel speeds one period ahead (_wheel_speed_scale) at s = 1
-        R = quat_to_rotation(q)
-        KR = ca.mtimes(ca.DM(self._K_exact), R)
-        I_inv = ca.DM(self._I_B_inv)
-        lam0 = -ca.mtimes(I_inv, B.cross(om, ca.mtimes(ca.DM(self._I_B), om)))
-        dlam = ca.mtimes(I_inv, ca.mtimes(R.T, ca.mtimes(ca.DM(self._J_inv_T), tau)))
-        w_now = ca.mtimes(KR, om + self.dt * lam0)
+        w_free, w_tau = self._wheel_speeds_ahead(q, om, tau)
         W = self.wheel_speed_limit
-        out += [(W - ca.fabs(w_now)) / W, (W - ca.fabs(w_now + self.dt * ca.mtimes(KR, dlam))) / W]
+        out += [(W - ca.fabs(w_free)) / W, (W - ca.fabs(w_free + w_tau)) / W]
         if self.gantry is not None:
             out += self._gantry_margins(p, v, a_now, a)
         fn = ca.Function("atlas_mpc_safety_margins", [q, om, p, v, a_now, tau, a],
@@ -223,16 +218,21 @@ class SafetyCheck:
             return None
         return SafeCommand(tau=tau, accel_G=a, limited=False)
 
+    def _wheel_speeds_ahead(self, q, omega_B, tau):
+        """``ω(t + dt) ≈ a + b`` (module docstring, item 3) split into the torque-free part
+        ``a = K R (Ω_B + dt Λ_B(0))`` and the torques' ``b = dt K R (Λ_B(τ) − Λ_B(0))``;
+        NumPy or CasADi."""
+        R = quat_to_rotation(q)
+        KR = B.mtimes(self._K_exact, R)
+        # Λ_B(0) = −I_B⁻¹ (Ω_B × I_B Ω_B) (eq 20); Λ_B(τ) − Λ_B(0) = I_B⁻¹ Rᵀ J⁻ᵀ τ (eq 18–21)
+        lam0 = -B.mtimes(self._I_B_inv, B.cross(omega_B, B.mtimes(self._I_B, omega_B)))
+        dlam = B.mtimes(self._I_B_inv, B.mtimes(R.T, B.mtimes(self._J_inv_T, tau)))
+        return B.mtimes(KR, omega_B + self.dt * lam0), self.dt * B.mtimes(KR, dlam)
+
     def _wheel_speed_scale(self, q: np.ndarray, omega_B: np.ndarray, tau: np.ndarray) -> float:
         """Largest ``s ∈ [0, 1]`` keeping ``|ω(t + dt)| ≤ limit`` (``-1``: not even s = 0)."""
-        omega_B = np.asarray(omega_B, float)
-        R = quat_to_rotation(q)
-        KR = self._K_exact @ R
-        # Λ_B(0) = −I_B⁻¹ (Ω_B × I_B Ω_B) (eq 20); Λ_B(τ) − Λ_B(0) = I_B⁻¹ Rᵀ J⁻ᵀ τ (eq 18–21)
-        lam0 = -(self._I_B_inv @ B.cross(omega_B, self._I_B @ omega_B))
-        dlam = self._I_B_inv @ (R.T @ (self._J_inv_T @ tau))
-        a = (KR @ (omega_B + self.dt * lam0)).tolist()
-        b = (self.dt * (KR @ dlam)).tolist()
+        a, b = self._wheel_speeds_ahead(q, np.asarray(omega_B, float), tau)
+        a, b = a.tolist(), b.tolist()
         W = self.wheel_speed_limit
         s = 1.0
         for ai, bi in zip(a, b, strict=True):
