@@ -42,7 +42,7 @@ FIELDS: tuple[tuple[str, str], ...] = (
     *((n, _IN_INT) for n in ("ax_ptr", "ax_i", "ax_j", "ax_nz", "bu_ptr", "bu_i", "bu_j",
                              "bu_nz", "x_start", "dyn_rows", "init_rows", "s_ptr", "s_col",
                              "s_src", "t_len", "p_len", "g_rows", "g_mask", "g_k", "h_perm",
-                             "path_rows", "sel")),
+                             "path_rows", "sel", "u_rows")),
     *((n, _IN) for n in ("lbg", "lo_const", "hi_const", "jr_nz", "r", "a_nz", "g", "w")),
     *((n, _OUT) for n in ("T", "t", "P", "off", "H", "q", "lo", "hi", "H_ch", "rbuf")),
 )  # fmt: skip
@@ -121,9 +121,9 @@ class CompiledCondensing:
         return self.H, o["q"], o["P"][o["P"].shape[0] - o["lo"].size :], o["lo"], o["hi"]
 
     def rows(self, x: np.ndarray, add_t: bool) -> tuple[np.ndarray, np.ndarray]:
-        """``(T x (+ t), C x)`` of the last condensed QP, by the stage structure and
-        ``S``'s nonzeros (``C x = S_c T x``); the arrays are overwritten by the next
-        call."""
+        """``(T x (+ t), C x)`` of the last condensed QP: ``T x`` by the linearised
+        dynamics driven by ``x`` (``A_k``'s and ``B_k``'s nonzeros), ``C x = S_c T x`` by
+        ``S``'s; the arrays are overwritten by the next call."""
         self._x[:] = x
         self._rows(self._ref, *self._xyv, int(add_t))
         return self._y, self._v
@@ -163,7 +163,7 @@ def _layout(cq) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
         "bu_nz": cq._bu_nz[order_b], "x_start": x_start, "dyn_rows": cq._dyn_flat,
         "init_rows": cq.init_rows, "s_ptr": S.indptr, "s_col": S.indices, "s_src": s_src,
         "t_len": t_len, "p_len": p_len, **_groups(cq, p_len), "path_rows": cq.path_rows,
-        "sel": cq._sel,
+        "sel": cq._sel, "u_rows": pr.u_index.ravel(),
     }  # fmt: skip
     ints = {k: np.ascontiguousarray(v, dtype=np.intc) for k, v in ints.items()}
     named = (("lbg", pr.lbg), ("lo_const", cq._lo_const), ("hi_const", cq._hi_const))

@@ -401,3 +401,54 @@ def test_the_safety_fast_path_sends_what_the_full_check_sends(gantry):
         assert (got.limited, got.braked, got.reason) == (ref.limited, ref.braked, ref.reason)
         fast += safety._unchanged(state, tau, accel) is not None
     assert 200 < fast < 1800  # both paths were exercised
+
+
+@pytest.mark.parametrize("gantry", [True, False], ids=["6dof", "sphere"])
+def test_the_safety_fast_path_on_a_limit_sends_what_the_full_check_sends(gantry):
+    """Claim: a request on a torque, skid, contact or wheel-speed limit to within the
+    full check's tolerance (as the MPC plans them: on the limit to the QP's tolerance)
+    passes the fast path through its bound on the torque scale's loss, and the fast path
+    still returns exactly the full check's command, also just beyond the tolerance where
+    the full check scales it, and after a gantry command the full check limits. Requests
+    are random ones scaled onto the full check's own scale ``s*`` times ``1 + δ``, ``δ``
+    from −1e-7 to 1e-5, compared bit for bit."""
+    from atlas_mpc.controllers.base import PlatformState
+    from atlas_mpc.controllers.safety import LIMIT_CHECK_TOL
+
+    base = Config()
+    cfg = dataclasses.replace(base, gantry=dataclasses.replace(base.gantry, enabled=gantry))
+    safety = SafetyCheck(cfg)
+    rng = np.random.default_rng(11)
+    on_limit = scaled = gantry_limited = after_gantry = 0
+    for _ in range(600):
+        q = rng.normal(size=4)
+        state = PlatformState(
+            q=q / np.linalg.norm(q),
+            omega_B=rng.normal(scale=rng.choice([0.3, 3.0]), size=3),
+            p_G=rng.uniform(-1.0, 1.0, 3) * 0.1,
+            v_G=rng.normal(scale=rng.choice([0.05, 1.0]), size=3),
+            a_G=rng.normal(scale=0.5, size=3),
+        )
+        tau = rng.normal(scale=250.0, size=3)
+        accel = rng.normal(scale=rng.choice([0.3, 3.0]), size=3)
+        s_star = safety.full_check(state, tau, accel)
+        if s_star.braked or not s_star.limited:
+            continue  # requests the check limits (the gantry's command too)
+        s = float(np.max(np.abs(s_star.tau)) / np.max(np.abs(tau)))
+        gantry_limited += "gantry" in s_star.reason
+        for delta in (-1e-7, 1e-7, 4e-7, 2e-6, 1e-5):
+            req = tau * s * (1.0 + delta)
+            got, ref = safety.check(state, req, accel), safety.full_check(state, req, accel)
+            np.testing.assert_array_equal(got.tau, ref.tau)
+            np.testing.assert_array_equal(got.accel_G, ref.accel_G)
+            assert (got.limited, got.braked, got.reason) == (ref.limited, ref.braked, ref.reason)
+            fast = safety._unchanged(state, req, accel) is not None
+            on_limit += fast and delta > 0
+            # the bound after the gantry's check, where the fast path did not apply
+            after_gantry += not fast and safety._torque_unscaled(state, req, ref.accel_G)
+            scaled += ref.limited
+            if delta > 2 * LIMIT_CHECK_TOL:
+                assert not fast  # beyond the tolerance: the full check scales it
+    assert on_limit > 100 and scaled > 100  # both outcomes were exercised
+    assert (gantry_limited > 10 and after_gantry > 10) or not gantry  # and the bound
+    # after the gantry's limits

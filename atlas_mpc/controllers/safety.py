@@ -27,10 +27,25 @@ acceleration.
 
 Most commands pass unchanged. :meth:`SafetyCheck.check` first evaluates, in one
 compiled function, every limit above at the request itself (``s = 1``, the gantry
-command unclipped) as a relative margin; where every margin exceeds
-:data:`FAST_PATH_SLACK` each step above would leave the request as it is, so it is sent
-as it is (the same command the full check returns, bit for bit). Anything else, a
-non-finite number included, goes through the full check.
+command unclipped) as a relative margin. Two kinds are told apart:
+
+- the limits the full check does not scale by ``s`` (the gantry's, and the torque-free
+  parts: the contact limit of the centre acceleration alone, the wheel speeds without
+  the torques) must hold with every margin above :data:`FAST_PATH_SLACK`; then the
+  gantry command passes its checks exactly as it is;
+- the limits the torque scale ``s`` meets (motor, skid and contact at ``τ``, the wheel
+  speeds with ``τ``) are affine in ``s``, ``f(s) = f(0) + s (f(1) − f(0))``, with
+  ``f(0) > 0`` from the first kind. Where one is broken at the request (``f(1) < 0``)
+  the full check's scale is ``f(0) / (f(0) − f(1))``, so ``1 − s ≤ −f(1) / f(0)`` (for
+  the wheel speeds ``f(0) − f(1) ≥ W − |a|``, the torque-free margin, bounds it). The
+  largest such bound, :data:`FAST_PATH_LOSS` at most, leaves ``s ≥ 1 − LIMIT_CHECK_TOL``
+  with room for rounding, and the full check then sends the request as it is.
+
+Where both hold the request is sent as it is: the same command the full check returns,
+bit for bit. Anything else, a non-finite number included, goes through the full check.
+The second kind matters because the MPC plans its commands onto the limits it meets
+(a skid limit ridden through a roll): those requests sit on a limit to the QP's
+tolerance, and would otherwise all take the full check.
 
 The brake asks for the body-frame deceleration ``Λ_B = −Ω_B / T_brake`` (the gyroscopic
 moment included, so that every body rate decays together) and is scaled into the same
@@ -86,6 +101,10 @@ RECOVERABILITY_REFINEMENTS = 4
 #: Least relative margin of every limit with which a request passes without the full
 #: check: far above rounding (1e-15), so the full check would find every limit slack.
 FAST_PATH_SLACK = 1e-9
+#: Largest bound on the torque scale's loss ``1 − s`` with which a request still passes
+#: without the full check (module docstring): half of :data:`LIMIT_CHECK_TOL`, within
+#: which the full check sends a request unscaled.
+FAST_PATH_LOSS = 0.5 * LIMIT_CHECK_TOL
 
 
 @dataclass(frozen=True)
@@ -165,28 +184,40 @@ class SafetyCheck:
 
     def _margin_function(self, compile_: bool) -> ca.Function:
         """Every limit's relative margin at a request left as it is (module docstring):
-        ``(q, Ω_B, p_G, v_G, a_G, τ, a_cmd) ↦ margins``, each ≥ 0 where the limit holds,
-        written with the model functions the full check uses."""
+        ``(q, Ω_B, p_G, v_G, a_G, τ, a_cmd) ↦ (gantry, torque_free, loss)``: the margins
+        of the limits the full check does not scale by ``s`` (each ≥ 0 where the limit
+        holds; the gantry's, a single 1 without the gantry) and the bound on the torque
+        scale's loss ``1 − s`` from the ones it does, written with the model functions
+        the full check uses."""
         q, om, p, v, a_now, tau, a = (ca.SX.sym(n, k) for n, k in (
             ("q", 4), ("omega_B", 3), ("p_G", 3), ("v_G", 3), ("a_G", 3), ("tau", 3),
             ("a_cmd", 3)))  # fmt: skip
         pp, geo, k = self.params, self.model.geometry, 1.0 - self.margin
         n_ref = float(np.mean(self._force_map[0]))  # normal forces' scale [N]
         mu_r = k * pp.friction_coefficient * pp.wheel_radius
-        out = [(k * pp.torque_max - ca.fabs(tau)) / (k * pp.torque_max)]  # motor
+        # (margin f(1), its value f(0) at s = 0 or a lower bound of f(0) − f(1)), each
+        # in the margin's own scale
+        scaled = [((k * pp.torque_max - ca.fabs(tau)) / (k * pp.torque_max), ca.DM.ones(3))]
+        exact = []
         for a_end in [a] if self.gantry is None else [a, a_now]:
             centre = normal_forces(pp, geo, ca.DM.zeros(3), a_end)  # contact, τ = 0
             N = normal_forces(pp, geo, tau, a_end)  # contact and skid at τ
-            out += [(centre - pp.normal_force_min) / n_ref, (N - pp.normal_force_min) / n_ref,
-                    (mu_r * N - ca.fabs(tau)) / (mu_r * n_ref)]  # fmt: skip
+            c = (centre - pp.normal_force_min) / n_ref
+            exact.append(c)
+            scaled += [((N - pp.normal_force_min) / n_ref, c),
+                       ((mu_r * N - ca.fabs(tau)) / (mu_r * n_ref), centre / n_ref)]  # fmt: skip
         # the wheel speeds one period ahead (_wheel_speed_scale) at s = 1
         w_free, w_tau = self._wheel_speeds_ahead(q, om, tau)
         W = self.wheel_speed_limit
-        out += [(W - ca.fabs(w_free)) / W, (W - ca.fabs(w_free + w_tau)) / W]
-        if self.gantry is not None:
-            out += self._gantry_margins(p, v, a_now, a)
+        free = (W - ca.fabs(w_free)) / W
+        exact.append(free)
+        scaled.append(((W - ca.fabs(w_free + w_tau)) / W, free))
+        gantry = [ca.DM.ones(1)] if self.gantry is None else self._gantry_margins(p, v, a_now, a)
+        loss = ca.mmax(ca.vertcat(*[ca.fmax(0, -m) / f0 for m, f0 in scaled]))
         fn = ca.Function("atlas_mpc_safety_margins", [q, om, p, v, a_now, tau, a],
-                         [ca.vertcat(*out)])  # fmt: skip
+                         [ca.vertcat(*gantry), ca.vertcat(*exact), loss],
+                         ["q", "omega_B", "p_G", "v_G", "a_G", "tau", "a_cmd"],
+                         ["gantry", "torque_free", "loss"])  # fmt: skip
         return codegen.compiled(fn) if compile_ else fn
 
     def _gantry_margins(self, p, v, a_now, a) -> list:
@@ -211,12 +242,28 @@ class SafetyCheck:
         if tau.shape != (3,) or a.shape != (3,):
             return None
         try:
-            (m,) = self._margins(state.q, state.omega_B, state.p_G, state.v_G, state.a_G, tau, a)
+            gantry, torque_free, loss = self._margins(
+                state.q, state.omega_B, state.p_G, state.v_G, state.a_G, tau, a
+            )
         except ValueError:  # a state of the wrong shape: the full check says what it is
             return None
-        if not m.min() >= FAST_PATH_SLACK:  # (a NaN anywhere fails this too)
+        # (a NaN anywhere fails these too)
+        if not (gantry.min() >= FAST_PATH_SLACK and torque_free.min() >= FAST_PATH_SLACK
+                and loss[0] <= FAST_PATH_LOSS):  # fmt: skip
             return None
         return SafeCommand(tau=tau, accel_G=a, limited=False)
+
+    def _torque_unscaled(self, state: PlatformState, tau: np.ndarray, a: np.ndarray) -> bool:
+        """The torque part of the full check would leave ``tau`` as it is with the
+        (checked) gantry command ``a``: the second kind of the module docstring's
+        margins."""
+        try:
+            _, torque_free, loss = self._margins(
+                state.q, state.omega_B, state.p_G, state.v_G, state.a_G, tau, a
+            )
+        except ValueError:  # a state of the wrong shape: the full check says what it is
+            return False
+        return bool(torque_free.min() >= FAST_PATH_SLACK and loss[0] <= FAST_PATH_LOSS)
 
     def _wheel_speeds_ahead(self, q, omega_B, tau):
         """``ω(t + dt) ≈ a + b`` (module docstring, item 3) split into the torque-free part
@@ -356,17 +403,25 @@ class SafetyCheck:
     ) -> SafeCommand:
         """The command to send for the request ``(tau, accel_G)`` at the measured state."""
         fast = self._unchanged(state, tau, accel_G)
-        return fast if fast is not None else self.full_check(state, tau, accel_G)
+        return fast if fast is not None else self._checked(state, tau, accel_G, bound=True)
 
     def full_check(
         self, state: PlatformState, tau: np.ndarray, accel_G: np.ndarray | None = None
     ) -> SafeCommand:
         """:meth:`check` without its fast path: every step of the module docstring."""
+        return self._checked(state, tau, accel_G, bound=False)
+
+    def _checked(self, state: PlatformState, tau, accel_G, bound: bool) -> SafeCommand:
+        """The full check; with ``bound``, the torque scales are computed only where
+        the compiled bound on their loss does not show that they leave ``tau`` as it
+        is (module docstring)."""
         q, omega_B = state.q, state.omega_B
         tau = np.asarray(tau, dtype=float).ravel()
         if tau.shape != (3,) or not np.all(np.isfinite(tau)):
             return self._brake(state, "non-finite command")
         a, g_reason = self._check_gantry(state, np.zeros(3) if accel_G is None else accel_G)
+        if bound and self._torque_unscaled(state, tau, a):
+            return SafeCommand(tau=tau, accel_G=a, limited=bool(g_reason), reason=g_reason)
         s = self._torque_scale(tau, a, state.a_G)
         sw = self._wheel_speed_scale(q, omega_B, s * tau)
         if sw < 0:

@@ -171,17 +171,26 @@ int atlas_condense(const cond_t *c)
 }
 
 /* y = T x and v = S_c y (S_c: S's rows past the residual's, whose products with T are
- * the rows C): C x = S_c T x through S's few nonzeros instead of C's dense rows. With
- * add_t, y = T x + t (the step Δw, v then C ΔU still). */
+ * the rows C): C x = S_c T x through S's few nonzeros instead of C's dense rows. T x is
+ * the linearised dynamics driven by x, Δx_0 = 0, Δu_k = x_k,
+ * Δx_{k+1} = A_k Δx_k + B_k Δu_k, by A_k's and B_k's nonzeros (the recursion that
+ * built T, on one vector: a few thousand products instead of T's dense prefixes).
+ * With add_t, y = T x + t (the step Δw, v then C ΔU still). */
 int atlas_rows(const cond_t *c, const double *x, double *y, double *v, int add_t)
 {
-    const int M = c->N * c->nu, n_w = c->n_w;
-    for (int i = 0; i < n_w; ++i) {
-        const double *tr = c->T + (size_t)i * M;
-        double s = 0.0;
-        for (int a = 0; a < c->t_len[i]; ++a)
-            s += tr[a] * x[a];
-        y[i] = s;
+    const int nx = c->nx, nu = c->nu, M = c->N * c->nu;
+    for (int i = 0; i < nx; ++i)
+        y[c->x_start[0] + i] = 0.0;
+    for (int a = 0; a < M; ++a)
+        y[c->u_rows[a]] = x[a];
+    for (int k = 0; k < c->N; ++k) {
+        const int x0 = c->x_start[k], x1 = c->x_start[k + 1], m = k * nu;
+        for (int i = 0; i < nx; ++i)
+            y[x1 + i] = 0.0;
+        for (int e = c->ax_ptr[k]; e < c->ax_ptr[k + 1]; ++e)
+            y[x1 + c->ax_i[e]] += c->a_nz[c->ax_nz[e]] * y[x0 + c->ax_j[e]];
+        for (int e = c->bu_ptr[k]; e < c->bu_ptr[k + 1]; ++e)
+            y[x1 + c->bu_i[e]] += c->a_nz[c->bu_nz[e]] * x[m + c->bu_j[e]];
     }
     for (int i = c->n_r; i < c->n_S; ++i) {
         double s = 0.0;
@@ -190,7 +199,7 @@ int atlas_rows(const cond_t *c, const double *x, double *y, double *v, int add_t
         v[i - c->n_r] = s;
     }
     if (add_t)
-        for (int i = 0; i < n_w; ++i)
+        for (int i = 0; i < c->n_w; ++i)
             y[i] += c->t[i];
     return 0;
 }
