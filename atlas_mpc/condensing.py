@@ -279,8 +279,6 @@ class CondensedQp:
         self._dual: np.ndarray | None = None
         #: rows kept from the last solve: its active rows and the rows it had to add
         self._watch = np.zeros(self.n_rows, dtype=bool)
-        self._eye = np.eye(N * nu)
-        self._zero = np.zeros(N * nu)
         self._diag = np.diag_indices(N * nu)
         self._dyn_flat = self.dyn_rows.ravel()
         # each stage's state rows are contiguous in w (ocp.build_problem adds them so)
@@ -324,8 +322,9 @@ class CondensedQp:
         # least-distance form: with H = UᵀU (Cholesky) and v = U ΔU + U⁻ᵀ q the cost is
         # ½‖v‖² (+ const) and ΔU = U⁻¹ v − H⁻¹ q; each row becomes a general row of
         # M = C U⁻¹ with bounds shifted by C H⁻¹ q. LAPACK/BLAS do the factorisation and
-        # the triangular solves (U⁻¹ itself is never formed); DAQP's own setup of an
-        # identity Hessian is trivial.
+        # the triangular solves (U⁻¹ itself is never formed). DAQP gets the problem in
+        # this form, without a Hessian or a linear term (its C API's least-distance
+        # problem: no factorisation, no transformation of the rows of its own).
         U, info_chol = _lapack.dpotrf(H, lower=0, clean=1, overwrite_a=1)
         if info_chol != 0:
             return DenseQpResult(np.zeros(self.n_w), False,
@@ -420,9 +419,7 @@ class CondensedQp:
                     break
                 kw["time_limit"] = left
             sense = np.zeros(rows.size, dtype=np.int32)
-            v, _f, flag, info = daqp.solve(
-                self._eye, self._zero, M, bupper[rows], blower[rows], sense, **kw
-            )
+            v, _f, flag, info = daqp.solve(None, None, M, bupper[rows], blower[rows], sense, **kw)
             flag = int(flag)
             rounds += 1
             iterations += int(info.get("iterations", 0))
