@@ -409,7 +409,8 @@ def test_the_safety_fast_path_on_a_limit_sends_what_the_full_check_sends(gantry)
     full check's tolerance (as the MPC plans them: on the limit to the QP's tolerance)
     passes the fast path through its bound on the torque scale's loss, and the fast path
     still returns exactly the full check's command, also just beyond the tolerance where
-    the full check scales it, and after a gantry command the full check limits. Requests
+    the full check scales it, and after a gantry command the full check limits (also
+    where it only clips it to the acceleration and velocity limits). Requests
     are random ones scaled onto the full check's own scale ``s*`` times ``1 + δ``, ``δ``
     from −1e-7 to 1e-5, compared bit for bit."""
     from atlas_mpc.controllers.base import PlatformState
@@ -419,7 +420,7 @@ def test_the_safety_fast_path_on_a_limit_sends_what_the_full_check_sends(gantry)
     cfg = dataclasses.replace(base, gantry=dataclasses.replace(base.gantry, enabled=gantry))
     safety = SafetyCheck(cfg)
     rng = np.random.default_rng(11)
-    on_limit = scaled = gantry_limited = after_gantry = 0
+    on_limit = scaled = gantry_limited = after_gantry = clipped = 0
     for _ in range(600):
         q = rng.normal(size=4)
         state = PlatformState(
@@ -446,9 +447,10 @@ def test_the_safety_fast_path_on_a_limit_sends_what_the_full_check_sends(gantry)
             on_limit += fast and delta > 0
             # the bound after the gantry's check, where the fast path did not apply
             after_gantry += not fast and safety._torque_unscaled(state, req, ref.accel_G)
+            clipped += not fast and safety._clipped_only(state, req, accel) is not None
             scaled += ref.limited
             if delta > 2 * LIMIT_CHECK_TOL:
                 assert not fast  # beyond the tolerance: the full check scales it
     assert on_limit > 100 and scaled > 100  # both outcomes were exercised
-    assert (gantry_limited > 10 and after_gantry > 10) or not gantry  # and the bound
-    # after the gantry's limits
+    # and the bound after the gantry's limits, with the gantry command only clipped
+    assert (gantry_limited > 10 and after_gantry > 10 and clipped > 10) or not gantry

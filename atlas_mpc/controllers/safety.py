@@ -42,7 +42,12 @@ command unclipped) as a relative margin. Two kinds are told apart:
   with room for rounding, and the full check then sends the request as it is.
 
 Where both hold the request is sent as it is: the same command the full check returns,
-bit for bit. Anything else, a non-finite number included, goes through the full check.
+bit for bit. Where only the gantry's acceleration and velocity limits are not slack
+(the MPC plans onto them too), the full check's first step, the clip, is run as it is
+and the margins are taken again at the clipped command: where the recoverability, the
+torque-free limits and the bound on the loss pass there, the clipped command is the
+full check's. Anything else, a non-finite number included, goes through the full
+check.
 The second kind matters because the MPC plans its commands onto the limits it meets
 (a skid limit ridden through a roll): those requests sit on a limit to the QP's
 tolerance, and would otherwise all take the full check.
@@ -184,11 +189,12 @@ class SafetyCheck:
 
     def _margin_function(self, compile_: bool) -> ca.Function:
         """Every limit's relative margin at a request left as it is (module docstring):
-        ``(q, Ω_B, p_G, v_G, a_G, τ, a_cmd) ↦ (gantry, torque_free, loss)``: the margins
-        of the limits the full check does not scale by ``s`` (each ≥ 0 where the limit
-        holds; the gantry's, a single 1 without the gantry) and the bound on the torque
-        scale's loss ``1 − s`` from the ones it does, written with the model functions
-        the full check uses."""
+        ``(q, Ω_B, p_G, v_G, a_G, τ, a_cmd) ↦ (clip, recoverable, torque_free, loss)``: the
+        margins of the limits the full check does not scale by ``s`` (each ≥ 0 where the
+        limit holds): the gantry's acceleration and velocity limits, which it clips to,
+        the recoverability of its next state (a single 1 each without the gantry), the
+        torque-free ones; and the bound on the torque scale's loss ``1 − s`` from the
+        ones it scales. Written with the model functions the full check uses."""
         q, om, p, v, a_now, tau, a = (ca.SX.sym(n, k) for n, k in (
             ("q", 4), ("omega_B", 3), ("p_G", 3), ("v_G", 3), ("a_G", 3), ("tau", 3),
             ("a_cmd", 3)))  # fmt: skip
@@ -212,25 +218,26 @@ class SafetyCheck:
         free = (W - ca.fabs(w_free)) / W
         exact.append(free)
         scaled.append(((W - ca.fabs(w_free + w_tau)) / W, free))
-        gantry = [ca.DM.ones(1)] if self.gantry is None else self._gantry_margins(p, v, a_now, a)
+        one = [ca.DM.ones(1)]
+        clip, rec = (one, one) if self.gantry is None else self._gantry_margins(p, v, a_now, a)
         loss = ca.mmax(ca.vertcat(*[ca.fmax(0, -m) / f0 for m, f0 in scaled]))
         fn = ca.Function("atlas_mpc_safety_margins", [q, om, p, v, a_now, tau, a],
-                         [ca.vertcat(*gantry), ca.vertcat(*exact), loss],
+                         [ca.vertcat(*clip), ca.vertcat(*rec), ca.vertcat(*exact), loss],
                          ["q", "omega_B", "p_G", "v_G", "a_G", "tau", "a_cmd"],
-                         ["gantry", "torque_free", "loss"])  # fmt: skip
+                         ["clip", "recoverable", "torque_free", "loss"])  # fmt: skip
         return codegen.compiled(fn) if compile_ else fn
 
-    def _gantry_margins(self, p, v, a_now, a) -> list:
-        """The gantry's margins at ``a`` unclipped: acceleration, velocity one period
-        ahead and recoverability of the next state (:meth:`_check_gantry`)."""
+    def _gantry_margins(self, p, v, a_now, a) -> tuple[list, list]:
+        """The gantry's margins at ``a`` unclipped: (acceleration and velocity one period
+        ahead, recoverability of the next state) (:meth:`_check_gantry`)."""
         amax, dt = ca.DM(self.acceleration_max), self.dt
         z, w = lag_augmented(p, v, a_now, self.gantry.lag_time_constant)
         vmax = ca.DM(self.velocity_max)
         p1, v1 = double_integrator_step(z, w, a, dt)
         rec = recoverability(p1, v1, self.stroke, self.a_brake)
         rec_ref = ca.DM(np.tile(2.0 * self.a_brake * self.stroke, 2))
-        return [(amax - ca.fabs(a)) / amax, ((vmax - w) / dt - a) / amax,
-                (a + (vmax + w) / dt) / amax, (RECOVERABILITY_TOL - rec) / rec_ref]  # fmt: skip
+        return ([(amax - ca.fabs(a)) / amax, ((vmax - w) / dt - a) / amax,
+                 (a + (vmax + w) / dt) / amax], [(RECOVERABILITY_TOL - rec) / rec_ref])  # fmt: skip
 
     def _unchanged(self, state: PlatformState, tau, accel_G) -> SafeCommand | None:
         """The request as it is, where every limit holds with slack at it (module
@@ -241,29 +248,44 @@ class SafetyCheck:
         a = np.zeros(3) if no_accel else np.asarray(accel_G, dtype=float).ravel()
         if tau.shape != (3,) or a.shape != (3,):
             return None
+        clip, rec, torque = self._passes(state, tau, a)
+        return SafeCommand(tau=tau, accel_G=a, limited=False) if clip and rec and torque else None
+
+    def _passes(self, state: PlatformState, tau: np.ndarray, a: np.ndarray) -> tuple[bool, ...]:
+        """Which checks leave the request ``(tau, a)`` as it is (module docstring): the
+        gantry's clips, its recoverability and contact (with the torque-free limits),
+        the torque scale (the second kind of margins). False where any is in doubt, a
+        NaN or a state of the wrong shape included."""
         try:
-            gantry, torque_free, loss = self._margins(
+            clip, rec, free, loss = self._margins(
                 state.q, state.omega_B, state.p_G, state.v_G, state.a_G, tau, a
             )
         except ValueError:  # a state of the wrong shape: the full check says what it is
-            return None
-        # (a NaN anywhere fails these too)
-        if not (gantry.min() >= FAST_PATH_SLACK and torque_free.min() >= FAST_PATH_SLACK
-                and loss[0] <= FAST_PATH_LOSS):  # fmt: skip
-            return None
-        return SafeCommand(tau=tau, accel_G=a, limited=False)
+            return False, False, False
+        free_ok = bool(free.min() >= FAST_PATH_SLACK)
+        return (bool(clip.min() >= FAST_PATH_SLACK),
+                free_ok and bool(rec.min() >= FAST_PATH_SLACK),
+                free_ok and bool(loss[0] <= FAST_PATH_LOSS))  # fmt: skip
 
     def _torque_unscaled(self, state: PlatformState, tau: np.ndarray, a: np.ndarray) -> bool:
         """The torque part of the full check would leave ``tau`` as it is with the
-        (checked) gantry command ``a``: the second kind of the module docstring's
-        margins."""
-        try:
-            _, torque_free, loss = self._margins(
-                state.q, state.omega_B, state.p_G, state.v_G, state.a_G, tau, a
-            )
-        except ValueError:  # a state of the wrong shape: the full check says what it is
-            return False
-        return bool(torque_free.min() >= FAST_PATH_SLACK and loss[0] <= FAST_PATH_LOSS)
+        (checked) gantry command ``a``."""
+        return self._passes(state, tau, a)[2]
+
+    def _clipped_only(self, state: PlatformState, tau: np.ndarray, accel_G) -> SafeCommand | None:
+        """The full check's command where its gantry part only clips the request to the
+        acceleration and velocity limits (the MPC plans onto them) and everything after
+        the clips passes as it is (module docstring); None where the full check must
+        decide."""
+        a = np.asarray(accel_G, dtype=float).ravel()
+        if self.gantry is None or a.shape != (3,) or not np.all(np.isfinite(a)):
+            return None
+        clipped = self._clip(state, a)[0]
+        _, rec, torque = self._passes(state, tau, clipped)
+        if not (rec and torque):
+            return None
+        reason = _gantry_reason(clipped, a)
+        return SafeCommand(tau=tau, accel_G=clipped, limited=bool(reason), reason=reason)
 
     def _wheel_speeds_ahead(self, q, omega_B, tau):
         """``ω(t + dt) ≈ a + b`` (module docstring, item 3) split into the torque-free part
@@ -304,11 +326,8 @@ class SafetyCheck:
             return self._gantry_brake(state), "gantry brake"
         reason = ""
         a_req = a.copy()
-        # (np.minimum/np.maximum: np.clip's overhead is larger than the work here)
-        a = np.minimum(np.maximum(a, -self.acceleration_max), self.acceleration_max)
-        z, v = self._augmented(state)
+        a, z, v = self._clip(state, a)
         dt = self.dt
-        a = np.minimum(np.maximum(a, (-self.velocity_max - v) / dt), (self.velocity_max - v) / dt)
         unrecoverable = self._unrecoverable(z, v, a)
         brake = None
         if np.any(unrecoverable):
@@ -330,11 +349,17 @@ class SafetyCheck:
                 brake = brake_command(z, v, dt, self.a_brake) if brake is None else brake
                 scaled_a = self._contact_limited_towards(a, brake)
                 reason = "gantry recoverability and contact"
-        a = scaled_a
-        # np.allclose's test, without its overhead
-        if not reason and np.any(np.abs(a - a_req) > 1e-12 + LIMIT_CHECK_TOL * np.abs(a_req)):
-            reason = "gantry limits"
-        return a, reason
+        return scaled_a, reason or _gantry_reason(scaled_a, a_req)
+
+    def _clip(self, state: PlatformState, a: np.ndarray) -> tuple[np.ndarray, ...]:
+        """``a`` clipped to the acceleration limit and to the velocity limit one period
+        ahead, and the lag-augmented state ``(z, w)`` it was clipped with."""
+        # (np.minimum/np.maximum: np.clip's overhead is larger than the work here)
+        a = np.minimum(np.maximum(a, -self.acceleration_max), self.acceleration_max)
+        z, v = self._augmented(state)
+        dt = self.dt
+        a = np.minimum(np.maximum(a, (-self.velocity_max - v) / dt), (self.velocity_max - v) / dt)
+        return a, z, v
 
     def _unrecoverable(self, z: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
         """Axes whose state one period on, under ``a``, is not recoverable."""
@@ -419,7 +444,10 @@ class SafetyCheck:
         tau = np.asarray(tau, dtype=float).ravel()
         if tau.shape != (3,) or not np.all(np.isfinite(tau)):
             return self._brake(state, "non-finite command")
-        a, g_reason = self._check_gantry(state, np.zeros(3) if accel_G is None else accel_G)
+        accel = np.zeros(3) if accel_G is None else accel_G
+        if bound and (clipped := self._clipped_only(state, tau, accel)) is not None:
+            return clipped
+        a, g_reason = self._check_gantry(state, accel)
         if bound and self._torque_unscaled(state, tau, a):
             return SafeCommand(tau=tau, accel_G=a, limited=bool(g_reason), reason=g_reason)
         s = self._torque_scale(tau, a, state.a_G)
@@ -467,3 +495,10 @@ class SafetyCheck:
             tau = np.zeros(3)
         s = self._torque_scale(tau, a, state.a_G)
         return SafeCommand(tau=s * tau, accel_G=a, limited=True, braked=True, reason=reason)
+
+
+def _gantry_reason(a: np.ndarray, a_req: np.ndarray) -> str:
+    """The reason "gantry limits" where the checks moved the command ``a`` off the request
+    ``a_req`` beyond the tolerance (np.allclose's test, without its overhead), else ""."""
+    moved = np.any(np.abs(a - a_req) > 1e-12 + LIMIT_CHECK_TOL * np.abs(a_req))
+    return "gantry limits" if moved else ""
