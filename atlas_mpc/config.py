@@ -441,7 +441,8 @@ class MpcParams:
     predictor: str = param(
         "",
         "",
-        "a fitted predictor file (atlas-mpc fit-predictor) for the predict preview; "
+        "a fitted predictor file (atlas-mpc fit-predictor) for the predict preview, or "
+        "'bundled': the one fitted on the bundled library, shipped with the package; "
         "empty: the damped trend",
         kind="custom",
     )

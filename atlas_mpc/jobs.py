@@ -623,11 +623,13 @@ def fit_predictor(
     force: bool = False,
     sanity: bool = True,
 ):
-    """Fit the ``predict`` preview's linear predictor (:mod:`atlas_mpc.predictor`) on
-    ``profiles`` (files, directories, bundled names; their class is the part of the name
-    before the first ``_``), after cross-validating it against the fixed rules with each
-    class held out. Writes ``out`` (``.npz``; an existing file only with ``force``).
-    Returns ``(cross-validation table, the candidate it selects, the predictor)``."""
+    """Fit the ``predict`` preview's predictor (:mod:`atlas_mpc.predictor`) on ``profiles``
+    (files, directories, bundled names; their class is the part of the name before the
+    first ``_``), after cross-validating the linear predictor and the learned regressor
+    against the fixed rules with each class held out; the fitted candidate with the
+    lower cross-validated error, at its best ridge, is written. Writes ``out``
+    (``.npz``; an existing file only with ``force``). Returns ``(cross-validation table,
+    the candidate it selects, the predictor)``."""
     from atlas_mpc import predictor as P
 
     config = config or Config()
@@ -644,7 +646,7 @@ def fit_predictor(
     dt, m = config.mpc.control_period, config.mpc
     table = P.cross_validate(classes, dt, decay_time=m.preview_decay_time,
                              trend_time=m.predict_time, tau=m.preview_confidence_time)  # fmt: skip
-    model = P.fit([p for _, p in named], dt, P.best_ridge(table), tuple(n for n, _ in named))
+    model = P.best_fitted(table, [p for _, p in named], dt, tuple(n for n, _ in named))
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.stem}.tmp.npz")
     model.save(tmp)

@@ -6,7 +6,11 @@ seconds from the recent past, per channel ``c`` of ``u = [f (m/s²), ω (rad/s)]
 ``u_c(t + h) − u_c(t) ≈ Σ_i w_{c,h,i} x_{c,i}``,  ``x_c = [u_c(t) − u_c(t − i d)]_{i=1..L}``,
 
 a direct multi-step linear predictor (one ridge regression per channel and horizon
-``h`` of :data:`HORIZONS`; ``d`` = :data:`LAG_STEP`, ``L`` = :data:`N_LAGS`). A feature of
+``h`` of :data:`HORIZONS`; ``d`` = :data:`LAG_STEP`, ``L`` = :data:`N_LAGS`). The small
+learned regressor (:class:`FeaturePredictor`) regresses on ``x_c`` and on
+:data:`N_HIDDEN` fixed random ``tanh`` features of it (a random-feature network whose
+output layer is the ridge regression, so it is fitted in closed form and is the same on
+every machine), which lets it bend: continue a small change, saturate a large one. A feature of
 the level relative to rest (which would let it learn a return to rest, as ``decay``
 assumes) was tried and dropped: fitted on cars and aircraft it predicted returns the
 synthetic steps never make, doubling their held-out error (1.18 against 0.54). Between the fitted
@@ -37,6 +41,10 @@ LAG_STEP = 0.05
 N_LAGS = 6
 #: The horizons the predictor is fitted at [s].
 HORIZONS = (0.02, 0.05, 0.1, 0.2, 0.3, 0.5, 0.8, 1.2, 1.6, 2.0, 2.5)
+#: ``[mpc] predictor`` naming the predictor shipped with the package (package data
+#: ``data/predictor_bundled.npz``): ``atlas-mpc fit-predictor`` on the bundled library,
+#: cross-validated with each class held out (``scripts/fit_bundled_predictor.py``).
+BUNDLED = "bundled"
 #: Perceived-unit normalisers of the error (the score E's, docs/design.md §5).
 NORMALISERS = np.array([0.17, 0.17, 0.17, 0.0524, 0.0524, 0.0524])
 
@@ -64,8 +72,56 @@ class LinearPredictor:
         return path
 
 
-def load_predictor(path: str | Path) -> LinearPredictor:
-    """A predictor written by :meth:`LinearPredictor.save`.
+#: The learned regressor's random hidden units and the seed that draws them.
+N_HIDDEN = 32
+FEATURE_SEED = 22
+
+
+@dataclass(frozen=True, eq=False)
+class FeaturePredictor:
+    """The learned regressor (module docstring): per channel ``c`` the scaled lags
+    ``s = x_c / n_c`` (``n_c`` of :data:`NORMALISERS`), the hidden units
+    ``tanh(W s + b)`` (``W`` ``(K, L)``, ``b`` ``(K,)``, shared by the channels) and the
+    output weights ``(6, H, L + K)`` giving the change in units of ``n_c``."""
+
+    weights: np.ndarray
+    W: np.ndarray
+    b: np.ndarray
+    horizons: np.ndarray
+    lag_step: float
+    n_lags: int
+    ridge: float
+    trained_on: tuple[str, ...] = ()
+
+    def predict(self, X: np.ndarray) -> np.ndarray:
+        """Changes ``(6, H)`` (or ``(n, 6, H)``) from features ``(6, L)`` (``(n, 6, L)``)."""
+        phi = _hidden_features(X, self.W, self.b)
+        return np.einsum("chf,...cf->...ch", self.weights, phi) * NORMALISERS[:, None]
+
+    def save(self, path: str | Path) -> Path:
+        path = Path(path)
+        np.savez(path, kind=np.array("features"), weights=self.weights, W=self.W, b=self.b,
+                 horizons=self.horizons, lag_step=self.lag_step, n_lags=self.n_lags,
+                 ridge=self.ridge, trained_on=np.array(self.trained_on))  # fmt: skip
+        return path
+
+
+def bundled_path() -> Path:
+    """The shipped predictor's file (package data; module docstring)."""
+    from importlib import resources
+
+    return Path(str(resources.files("atlas_mpc").joinpath("data/predictor_bundled.npz")))
+
+
+def _hidden_features(X: np.ndarray, W: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``[s, tanh(W s + b)]`` ``(..., 6, L + K)`` of the features ``X`` ``(..., 6, L)``."""
+    s = X / NORMALISERS[:, None]
+    return np.concatenate([s, np.tanh(np.einsum("kl,...cl->...ck", W, s) + b)], axis=-1)
+
+
+def load_predictor(path: str | Path) -> LinearPredictor | FeaturePredictor:
+    """A predictor written by :meth:`LinearPredictor.save` or
+    :meth:`FeaturePredictor.save`.
 
     Raises
     ------
@@ -75,13 +131,18 @@ def load_predictor(path: str | Path) -> LinearPredictor:
     path = Path(path)
     try:
         with np.load(path, allow_pickle=False) as z:
-            if str(z["kind"]) != "linear":
-                raise AtlasMpcError(f"{path}: not a linear predictor")
-            return LinearPredictor(
+            kind = str(z["kind"])
+            if kind not in ("linear", "features"):
+                raise AtlasMpcError(f"{path}: not a predictor (kind {kind!r})")
+            common = dict(
                 weights=np.asarray(z["weights"], float), horizons=np.asarray(z["horizons"]),
                 lag_step=float(z["lag_step"]), n_lags=int(z["n_lags"]), ridge=float(z["ridge"]),
                 trained_on=tuple(str(x) for x in z["trained_on"]),
             )  # fmt: skip
+            if kind == "linear":
+                return LinearPredictor(**common)
+            return FeaturePredictor(W=np.asarray(z["W"], float), b=np.asarray(z["b"], float),
+                                    **common)  # fmt: skip
     except (OSError, KeyError, ValueError) as exc:
         raise AtlasMpcError(f"{path}: cannot read the predictor ({exc})") from None
 
@@ -134,13 +195,33 @@ def fit(profiles, dt: float, ridge: float = 1.0, names: tuple[str, ...] = ()) ->
     return LinearPredictor(W, np.asarray(HORIZONS), LAG_STEP, N_LAGS, ridge, names)
 
 
+def fit_features(profiles, dt: float, ridge: float = 1.0,
+                 names: tuple[str, ...] = ()) -> FeaturePredictor:  # fmt: skip
+    """The learned regressor on the profiles' samples: hidden units drawn once from
+    :data:`FEATURE_SEED` (``W`` with unit-variance rows over the ``L`` scaled lags, ``b``
+    uniform in ±1), the output layer by ridge regression per channel and horizon (the
+    regression of :func:`fit`, in the scaled units)."""
+    X, Y, _ = training_set(profiles, dt)
+    rng = np.random.default_rng(FEATURE_SEED)
+    W = rng.normal(scale=1.0 / np.sqrt(N_LAGS), size=(N_HIDDEN, N_LAGS))
+    b = rng.uniform(-1.0, 1.0, N_HIDDEN)
+    phi = _hidden_features(X, W, b)  # (n, 6, F)
+    F = phi.shape[-1]
+    out = np.empty((6, len(HORIZONS), F))
+    for c in range(6):
+        P, Yc = phi[:, c, :], Y[:, c, :] / NORMALISERS[c]
+        A = P.T @ P + ridge * P.shape[0] * np.eye(F) * 1e-2
+        out[c] = np.linalg.solve(A, P.T @ Yc).T
+    return FeaturePredictor(out, W, b, np.asarray(HORIZONS), LAG_STEP, N_LAGS, ridge, names)
+
+
 class LearnedSource(_Latest):
     """The ``predict`` preview: the latest sample plus the fitted predictor's changes,
     from the samples pushed so far (causal)."""
 
     kind = "predict"
 
-    def __init__(self, predictor: LinearPredictor, dt: float) -> None:
+    def __init__(self, predictor: LinearPredictor | FeaturePredictor, dt: float) -> None:
         self.predictor = predictor
         self._lag = max(1, round(predictor.lag_step / dt))
         if abs(self._lag * dt - predictor.lag_step) > 1e-9:
@@ -201,10 +282,11 @@ def candidates(X: np.ndarray, R: np.ndarray, decay_time: float,
 
 
 def cross_validate(classes: dict[str, list], dt: float, *, ridges=(0.1, 1.0, 10.0, 100.0),
-                   decay_time: float = 0.3, trend_time: float = 0.3,
-                   tau: float = 0.5) -> dict[str, dict[str, float]]:  # fmt: skip
+                   learned_ridges=(1.0, 10.0), decay_time: float = 0.3,
+                   trend_time: float = 0.3, tau: float = 0.5) -> dict[str, dict]:  # fmt: skip
     """Leave-one-class-out: for each class, every candidate's error on it, the linear
-    predictors fitted on the other classes. Returns ``{class: {candidate: error}}``."""
+    predictors and the learned regressor fitted on the other classes. Returns
+    ``{class: {candidate: error}}``."""
     if len(classes) < 2:
         raise AtlasMpcError("cross-validation needs profiles of at least two classes")
     table: dict[str, dict[str, float]] = {}
@@ -215,6 +297,9 @@ def cross_validate(classes: dict[str, list], dt: float, *, ridges=(0.1, 1.0, 10.
         row = {k: prediction_error(v, Y, tau) for k, v in rules.items()}
         for r in ridges:
             row[f"linear (ridge {r:g})"] = prediction_error(fit(train, dt, r).predict(X), Y, tau)
+        for r in learned_ridges:
+            model = fit_features(train, dt, r)
+            row[f"learned (ridge {r:g})"] = prediction_error(model.predict(X), Y, tau)
         table[held] = row
     return table
 
@@ -228,12 +313,24 @@ def profile_classes(names_and_profiles) -> dict[str, list]:
     return out
 
 
-def best_ridge(table: dict[str, dict[str, float]]) -> float:
-    """The ridge of the linear candidate with the lowest error averaged over the
-    held-out classes of a :func:`cross_validate` table."""
-    linear = {k: v for k, v in _mean_errors(table).items() if k.startswith("linear (ridge ")}
-    best = min(linear, key=linear.get)
-    return float(best.removeprefix("linear (ridge ").removesuffix(")"))
+def best_ridge(table: dict[str, dict[str, float]], model: str = "linear") -> float:
+    """The ridge of the ``model`` candidate (``linear`` or ``learned``) with the lowest
+    error averaged over the held-out classes of a :func:`cross_validate` table."""
+    prefix = f"{model} (ridge "
+    errors = {k: v for k, v in _mean_errors(table).items() if k.startswith(prefix)}
+    best = min(errors, key=errors.get)
+    return float(best.removeprefix(prefix).removesuffix(")"))
+
+
+def best_fitted(table: dict[str, dict[str, float]], profiles, dt: float,
+                names: tuple[str, ...] = ()) -> LinearPredictor | FeaturePredictor:  # fmt: skip
+    """The fitted candidate (linear or learned, at its best ridge) with the lowest
+    cross-validated error, fitted on all ``profiles``."""
+    mean = _mean_errors(table)
+    fitted = {k: v for k, v in mean.items() if k.startswith(("linear (", "learned ("))}
+    kind = min(fitted, key=fitted.get).split(" ")[0]
+    ridge = best_ridge(table, kind)
+    return (fit if kind == "linear" else fit_features)(profiles, dt, ridge, names)
 
 
 def _mean_errors(table: dict[str, dict[str, float]]) -> dict[str, float]:

@@ -290,7 +290,8 @@ def make_source(
     """A source of kind ``kind`` (:data:`SOURCES`); ``oracle`` needs the whole
     ``profile`` (on a uniform grid), ``decay`` its time constant [s], ``predict`` its
     fit window and trend time [s], or a fitted ``predictor`` file
-    (:mod:`atlas_mpc.predictor`) for samples every ``dt`` [s]."""
+    (:mod:`atlas_mpc.predictor`; ``"bundled"``: the one shipped with the package) for
+    samples every ``dt`` [s]."""
     kind = str(kind)
     if kind == "oracle":
         if profile is None:
@@ -301,9 +302,10 @@ def make_source(
     if kind == "decay":
         return DecaySource(decay_time)
     if kind == "predict" and predictor:
-        from atlas_mpc.predictor import LearnedSource, load_predictor
+        from atlas_mpc.predictor import BUNDLED, LearnedSource, bundled_path, load_predictor
 
-        return LearnedSource(load_predictor(predictor), dt)
+        path = bundled_path() if predictor == BUNDLED else predictor
+        return LearnedSource(load_predictor(path), dt)
     if kind == "predict":
         return PredictSource(predict_window, predict_time)
     raise AtlasMpcError(f"unknown reference source {kind!r}; available: {', '.join(SOURCES)}")

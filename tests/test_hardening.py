@@ -641,6 +641,8 @@ def test_package_lists_every_subpackage_and_ships_the_profiles():
     data = meta["tool"]["setuptools"]["package-data"]["atlas_mpc"]
     shipped = {p for pattern in data for p in (REPO / "atlas_mpc").glob(pattern)}
     assert REPO / "atlas_mpc" / "csrc" / "condense.c" in shipped
+    # and so is the predictor fitted on the bundled library ([mpc] predictor = "bundled")
+    assert REPO / "atlas_mpc" / "data" / "predictor_bundled.npz" in shipped
 
 
 def test_cue_runs_from_any_directory(tmp_path, monkeypatch):

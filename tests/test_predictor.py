@@ -35,10 +35,29 @@ def test_a_linear_predictor_learns_a_ramp_exactly():
     np.testing.assert_allclose(win.f[:, 2], 9.80665, atol=1e-9)
 
 
-def test_the_predictor_is_causal():
+def test_the_learned_regressor_continues_a_ramp():
+    """Claim: the learned regressor holds the linear predictor's lags among its inputs,
+    so fitted on ramps it continues one of their slopes as slope × h (closed form), to
+    the ridge's small shrinkage; its hidden units are drawn from the fixed seed, so two
+    fits are the same."""
+    model = P.fit_features([_ramp(2.0), _ramp(-1.0)], DT, ridge=1e-6)
+    again = P.fit_features([_ramp(2.0), _ramp(-1.0)], DT, ridge=1e-6)
+    np.testing.assert_array_equal(model.weights, again.weights)
+    src = P.LearnedSource(model, DT)
+    prof = _ramp(2.0, start=0.5)
+    for k in range(300):
+        src.push(prof.t[k], prof.f_ref[k], prof.omega_ref[k])
+    offsets = np.array([0.0, 0.1, 0.5, 1.0])
+    win = src.window(prof.t[299], offsets)
+    np.testing.assert_allclose(win.f[:, 0] - prof.f_ref[299, 0], 2.0 * offsets, atol=1e-3)
+    np.testing.assert_allclose(win.f[:, 2], 9.80665, atol=1e-9)
+
+
+@pytest.mark.parametrize("fit", [P.fit, P.fit_features], ids=["linear", "learned"])
+def test_the_predictor_is_causal(fit):
     """Claim (issue 22): the prediction at time t does not change when the profile's
-    future changes."""
-    model = P.fit([_ramp(2.0), roll_step_profile(6.0, dt=DT)], DT, ridge=1.0)
+    future changes (both fitted predictors)."""
+    model = fit([_ramp(2.0), roll_step_profile(6.0, dt=DT)], DT, ridge=1.0)
     a = roll_step_profile(6.0, dt=DT)
     b_w = a.omega_ref.copy()
     b_w[300:] *= -3.0  # a different future after 3 s
@@ -60,9 +79,10 @@ def test_cross_validation_holds_each_class_out_and_compares_every_candidate():
     table = P.cross_validate(classes, DT, ridges=(0.1,))
     assert set(table) == {"up", "down"}
     for row in table.values():
-        assert {"hold", "decay", "trend", "blend", "linear (ridge 0.1)"} <= set(row)
+        assert {"hold", "decay", "trend", "blend", "linear (ridge 0.1)",
+                "learned (ridge 1)"} <= set(row)  # fmt: skip
         assert row["linear (ridge 0.1)"] < 0.2 * row["hold"]
-    assert P.select(table).startswith("linear")
+    assert P.select(table).startswith(("linear", "learned"))
     with pytest.raises(AtlasMpcError, match="two classes"):
         P.cross_validate({"up": classes["up"]}, DT)
 
@@ -93,3 +113,38 @@ def test_a_file_that_is_no_predictor_is_named(tmp_path):
     np.savez(bad, kind=np.array("other"))
     with pytest.raises(AtlasMpcError, match=r"x\.npz"):
         P.load_predictor(bad)
+
+
+def test_the_bundled_predictor_loads_from_the_package():
+    """Claim (issue 22): the predictor fitted on the bundled library ships as package
+    data, and ``[mpc] predictor = "bundled"`` makes the ``predict`` preview use it; it
+    names every bundled profile it was fitted on."""
+    from atlas_mpc.config import Config
+    from atlas_mpc.profiles import bundled_profiles
+    from atlas_mpc.reference import source_for
+
+    path = P.bundled_path()
+    assert path.is_file() and path.parent.name == "data"
+    model = P.load_predictor(path)
+    assert model.trained_on == tuple(b.name for b in bundled_profiles())
+    src = source_for(Config().replace("mpc.preview", "predict", "mpc.predictor", P.BUNDLED))
+    assert isinstance(src, P.LearnedSource)
+    prof = _ramp(1.0, start=0.5)
+    for k in range(100):
+        src.push(prof.t[k], prof.f_ref[k], prof.omega_ref[k])
+    assert np.all(np.isfinite(src.window(prof.t[99], DT * np.arange(251)).u))
+
+
+@pytest.mark.slow
+def test_the_bundled_predictor_is_what_fit_predictor_writes(tmp_path):
+    """Claim: the shipped predictor is ``fit-predictor`` on the bundled library as it is
+    (scripts/fit_bundled_predictor.py): fitted again, the same candidate and weights
+    (to rounding)."""
+    from atlas_mpc.jobs import fit_predictor
+    from atlas_mpc.profiles import bundled_profiles
+
+    names = [b.name for b in bundled_profiles()]
+    _, _, fresh = fit_predictor(names, tmp_path / "p.npz", sanity=False)
+    shipped = P.load_predictor(P.bundled_path())
+    assert type(fresh) is type(shipped) and fresh.ridge == shipped.ridge
+    np.testing.assert_allclose(fresh.weights, shipped.weights, rtol=1e-9, atol=1e-12)

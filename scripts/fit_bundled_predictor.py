@@ -1,0 +1,27 @@
+"""Fit the predictor shipped with the package (``[mpc] predictor = "bundled"``) on the
+bundled profile library: ``atlas-mpc fit-predictor`` on every bundled profile, written
+to ``atlas_mpc/data/predictor_bundled.npz``; tests/test_predictor.py checks that the
+shipped file is what this writes.
+
+    python scripts/fit_bundled_predictor.py
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from atlas_mpc.jobs import fit_predictor
+from atlas_mpc.profiles import bundled_profiles
+
+OUT = Path(__file__).resolve().parents[1] / "atlas_mpc" / "data" / "predictor_bundled.npz"
+
+
+def main() -> None:
+    names = [b.name for b in bundled_profiles()]
+    _, chosen, model = fit_predictor(names, OUT, force=True, sanity=False)
+    print(f"wrote {OUT} ({type(model).__name__}, ridge {model.ridge:g}, "
+          f"{len(model.trained_on)} profiles); cross-validation selects {chosen!r}")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
