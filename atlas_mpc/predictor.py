@@ -27,9 +27,11 @@ weights (``exp(−h/τ)``, τ = ``mpc.preview_confidence_time``).
 
 from __future__ import annotations
 
+import dataclasses
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 
@@ -59,6 +61,8 @@ class LinearPredictor:
     n_lags: int
     ridge: float
     trained_on: tuple[str, ...] = ()
+    #: The ``kind`` a saved file records.
+    kind: ClassVar[str] = "linear"
 
     def predict(self, X: np.ndarray) -> np.ndarray:
         """Changes ``(6, H)`` (or ``(n, 6, H)``) from features ``(6, L)`` (``(n, 6, L)``)."""
@@ -66,9 +70,9 @@ class LinearPredictor:
 
     def save(self, path: str | Path) -> Path:
         path = Path(path)
-        np.savez(path, kind=np.array("linear"), weights=self.weights, horizons=self.horizons,
-                 lag_step=self.lag_step, n_lags=self.n_lags, ridge=self.ridge,
-                 trained_on=np.array(self.trained_on))  # fmt: skip
+        fields = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        fields["trained_on"] = np.array(self.trained_on)
+        np.savez(path, kind=np.array(self.kind), **fields)
         return path
 
 
@@ -77,33 +81,20 @@ N_HIDDEN = 32
 FEATURE_SEED = 22
 
 
-@dataclass(frozen=True, eq=False)
-class FeaturePredictor:
+@dataclass(frozen=True, eq=False, kw_only=True)
+class FeaturePredictor(LinearPredictor):
     """The learned regressor (module docstring): per channel ``c`` the scaled lags
     ``s = x_c / n_c`` (``n_c`` of :data:`NORMALISERS`), the hidden units
     ``tanh(W s + b)`` (``W`` ``(K, L)``, ``b`` ``(K,)``, shared by the channels) and the
     output weights ``(6, H, L + K)`` giving the change in units of ``n_c``."""
 
-    weights: np.ndarray
     W: np.ndarray
     b: np.ndarray
-    horizons: np.ndarray
-    lag_step: float
-    n_lags: int
-    ridge: float
-    trained_on: tuple[str, ...] = ()
+    kind: ClassVar[str] = "features"
 
     def predict(self, X: np.ndarray) -> np.ndarray:
-        """Changes ``(6, H)`` (or ``(n, 6, H)``) from features ``(6, L)`` (``(n, 6, L)``)."""
         phi = _hidden_features(X, self.W, self.b)
         return np.einsum("chf,...cf->...ch", self.weights, phi) * NORMALISERS[:, None]
-
-    def save(self, path: str | Path) -> Path:
-        path = Path(path)
-        np.savez(path, kind=np.array("features"), weights=self.weights, W=self.W, b=self.b,
-                 horizons=self.horizons, lag_step=self.lag_step, n_lags=self.n_lags,
-                 ridge=self.ridge, trained_on=np.array(self.trained_on))  # fmt: skip
-        return path
 
 
 def bundled_path() -> Path:
@@ -212,7 +203,7 @@ def fit_features(profiles, dt: float, ridge: float = 1.0,
         P, Yc = phi[:, c, :], Y[:, c, :] / NORMALISERS[c]
         A = P.T @ P + ridge * P.shape[0] * np.eye(F) * 1e-2
         out[c] = np.linalg.solve(A, P.T @ Yc).T
-    return FeaturePredictor(out, W, b, np.asarray(HORIZONS), LAG_STEP, N_LAGS, ridge, names)
+    return FeaturePredictor(out, np.asarray(HORIZONS), LAG_STEP, N_LAGS, ridge, names, W=W, b=b)
 
 
 class LearnedSource(_Latest):

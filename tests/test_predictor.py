@@ -21,35 +21,26 @@ def _ramp(slope: float, n: int = 600, name: str = "ramp", start: float = 0.0) ->
     return Profile(t=t, f_ref=f, omega_ref=np.zeros((n, 3)), path=f"{name}.csv")
 
 
-def test_a_linear_predictor_learns_a_ramp_exactly():
+@pytest.mark.parametrize(
+    ("fit", "slope", "tol"),
+    [(P.fit, 1.5, 1e-4), (P.fit_features, 2.0, 1e-3)],
+    ids=["linear", "learned"],
+)  # fmt: skip
+def test_a_fitted_predictor_continues_a_ramp(fit, slope, tol):
     """Claim: fitted on ramps, the predictor continues a ramp: its change at horizon h is
-    slope × h (closed form), to the ridge's small shrinkage."""
-    model = P.fit([_ramp(2.0), _ramp(-1.0)], DT, ridge=1e-6)
+    slope × h (closed form), to the ridge's small shrinkage. The linear predictor does
+    so for any slope; the learned regressor, whose inputs hold the same lags beside its
+    hidden units, for one of the slopes it was fitted on. Its hidden units are drawn
+    from the fixed seed, so two fits are the same."""
+    model = fit([_ramp(2.0), _ramp(-1.0)], DT, ridge=1e-6)
+    np.testing.assert_array_equal(model.weights, fit([_ramp(2.0), _ramp(-1.0)], DT, 1e-6).weights)
     src = P.LearnedSource(model, DT)
-    prof = _ramp(1.5, start=0.5)
+    prof = _ramp(slope, start=0.5)
     for k in range(300):
         src.push(prof.t[k], prof.f_ref[k], prof.omega_ref[k])
     offsets = np.array([0.0, 0.1, 0.5, 1.0])
     win = src.window(prof.t[299], offsets)
-    np.testing.assert_allclose(win.f[:, 0] - prof.f_ref[299, 0], 1.5 * offsets, atol=1e-4)
-    np.testing.assert_allclose(win.f[:, 2], 9.80665, atol=1e-9)
-
-
-def test_the_learned_regressor_continues_a_ramp():
-    """Claim: the learned regressor holds the linear predictor's lags among its inputs,
-    so fitted on ramps it continues one of their slopes as slope × h (closed form), to
-    the ridge's small shrinkage; its hidden units are drawn from the fixed seed, so two
-    fits are the same."""
-    model = P.fit_features([_ramp(2.0), _ramp(-1.0)], DT, ridge=1e-6)
-    again = P.fit_features([_ramp(2.0), _ramp(-1.0)], DT, ridge=1e-6)
-    np.testing.assert_array_equal(model.weights, again.weights)
-    src = P.LearnedSource(model, DT)
-    prof = _ramp(2.0, start=0.5)
-    for k in range(300):
-        src.push(prof.t[k], prof.f_ref[k], prof.omega_ref[k])
-    offsets = np.array([0.0, 0.1, 0.5, 1.0])
-    win = src.window(prof.t[299], offsets)
-    np.testing.assert_allclose(win.f[:, 0] - prof.f_ref[299, 0], 2.0 * offsets, atol=1e-3)
+    np.testing.assert_allclose(win.f[:, 0] - prof.f_ref[299, 0], slope * offsets, atol=tol)
     np.testing.assert_allclose(win.f[:, 2], 9.80665, atol=1e-9)
 
 
