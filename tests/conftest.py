@@ -3,6 +3,16 @@
 from __future__ import annotations
 
 import os
+import sys
+
+# One BLAS thread, as the CLI runs (atlas_mpc.process.realtime_process_settings): the
+# results then do not depend on how BLAS splits a product among threads, which differs
+# with the load and between a process pool and threads sharing one BLAS (the 20 Hz
+# closed loops of the E pins and the sweeps amplify such rounding to ~1 %). It takes
+# effect only if NumPy is not imported yet, which is checked.
+if "numpy" in sys.modules:  # a plugin imported NumPy first: BLAS would keep its threads
+    raise RuntimeError("NumPy was imported before tests/conftest.py set OPENBLAS_NUM_THREADS")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import matplotlib
 import numpy as np
