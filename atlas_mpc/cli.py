@@ -807,7 +807,7 @@ def _fit_predictor_parser(sub) -> None:
 def _cmd_fit_predictor(args: argparse.Namespace) -> int:
     from atlas_mpc.config import load_config
     from atlas_mpc.jobs import fit_predictor
-    from atlas_mpc.predictor import LinearPredictor
+    from atlas_mpc.predictor import FITTED, FeaturePredictor
 
     table, chosen, model = fit_predictor(
         args.profiles, args.out, config=load_config(args.config), force=args.force,
@@ -821,12 +821,12 @@ def _cmd_fit_predictor(args: argparse.Namespace) -> int:
         print(f"| {cls} | " + " | ".join(f"{row[k]:.3f}" for k in names) + " |")
     mean = {k: sum(row[k] for row in table.values()) / len(table) for k in names}
     print("| mean | " + " | ".join(f"{mean[k]:.3f}" for k in names) + " |")
-    kind = "linear predictor" if isinstance(model, LinearPredictor) else "learned regressor"
+    kind = "learned regressor" if isinstance(model, FeaturePredictor) else "linear predictor"
     print(f"wrote {args.out}: the {kind} (ridge {model.ridge:g}) fitted on "
           f"{len(model.trained_on)} profiles; use it with [mpc] preview = \"predict\", "
           f"predictor = \"{args.out}\"")  # fmt: skip
-    if not chosen.startswith(("linear", "learned")):
-        fitted = min(mean[k] for k in names if k.startswith(("linear", "learned")))
+    if not chosen.startswith(FITTED):
+        fitted = min(mean[k] for k in names if k.startswith(FITTED))
         print(
             f"note: cross-validation prefers {chosen!r} ({mean[chosen]:.3f}) to the fitted "
             f"predictor ({fitted:.3f})"

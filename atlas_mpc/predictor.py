@@ -123,17 +123,13 @@ def load_predictor(path: str | Path) -> LinearPredictor | FeaturePredictor:
     try:
         with np.load(path, allow_pickle=False) as z:
             kind = str(z["kind"])
-            if kind not in ("linear", "features"):
+            cls = {c.kind: c for c in (LinearPredictor, FeaturePredictor)}.get(kind)
+            if cls is None:
                 raise AtlasMpcError(f"{path}: not a predictor (kind {kind!r})")
-            common = dict(
-                weights=np.asarray(z["weights"], float), horizons=np.asarray(z["horizons"]),
-                lag_step=float(z["lag_step"]), n_lags=int(z["n_lags"]), ridge=float(z["ridge"]),
-                trained_on=tuple(str(x) for x in z["trained_on"]),
-            )  # fmt: skip
-            if kind == "linear":
-                return LinearPredictor(**common)
-            return FeaturePredictor(W=np.asarray(z["W"], float), b=np.asarray(z["b"], float),
-                                    **common)  # fmt: skip
+            read = {"lag_step": float, "n_lags": int, "ridge": float,
+                    "trained_on": lambda a: tuple(str(x) for x in a)}  # fmt: skip
+            return cls(**{f.name: read.get(f.name, lambda a: np.asarray(a, float))(z[f.name])
+                          for f in dataclasses.fields(cls)})  # fmt: skip
     except (OSError, KeyError, ValueError) as exc:
         raise AtlasMpcError(f"{path}: cannot read the predictor ({exc})") from None
 
@@ -177,13 +173,16 @@ def fit(profiles, dt: float, ridge: float = 1.0, names: tuple[str, ...] = ()) ->
     """Ridge regression per channel and horizon on the profiles' samples; the features
     are scaled by the perceived normalisers first so one ``ridge`` suits every channel."""
     X, Y, _ = training_set(profiles, dt)
-    F = X.shape[-1]
-    W = np.empty((6, len(HORIZONS), F))
-    for c in range(6):
-        Xc, Yc = X[:, c, :], Y[:, c, :]
-        A = Xc.T @ Xc + ridge * NORMALISERS[c] ** 2 * Xc.shape[0] * np.eye(F) * 1e-2
-        W[c] = np.linalg.solve(A, Xc.T @ Yc).T
+    W = np.stack([_ridge_weights(X[:, c, :], Y[:, c, :], ridge * NORMALISERS[c] ** 2)
+                  for c in range(6)])  # fmt: skip
     return LinearPredictor(W, np.asarray(HORIZONS), LAG_STEP, N_LAGS, ridge, names)
+
+
+def _ridge_weights(P: np.ndarray, Y: np.ndarray, penalty: float) -> np.ndarray:
+    """One channel's output weights ``(H, F)``: ridge regression of the targets ``Y``
+    ``(n, H)`` on the features ``P`` ``(n, F)``, the penalty per sample (× 1e-2)."""
+    A = P.T @ P + penalty * P.shape[0] * np.eye(P.shape[1]) * 1e-2
+    return np.linalg.solve(A, P.T @ Y).T
 
 
 def fit_features(profiles, dt: float, ridge: float = 1.0,
@@ -197,12 +196,8 @@ def fit_features(profiles, dt: float, ridge: float = 1.0,
     W = rng.normal(scale=1.0 / np.sqrt(N_LAGS), size=(N_HIDDEN, N_LAGS))
     b = rng.uniform(-1.0, 1.0, N_HIDDEN)
     phi = _hidden_features(X, W, b)  # (n, 6, F)
-    F = phi.shape[-1]
-    out = np.empty((6, len(HORIZONS), F))
-    for c in range(6):
-        P, Yc = phi[:, c, :], Y[:, c, :] / NORMALISERS[c]
-        A = P.T @ P + ridge * P.shape[0] * np.eye(F) * 1e-2
-        out[c] = np.linalg.solve(A, P.T @ Yc).T
+    out = np.stack([_ridge_weights(phi[:, c, :], Y[:, c, :] / NORMALISERS[c], ridge)
+                    for c in range(6)])  # fmt: skip
     return FeaturePredictor(out, np.asarray(HORIZONS), LAG_STEP, N_LAGS, ridge, names, W=W, b=b)
 
 
@@ -313,12 +308,16 @@ def best_ridge(table: dict[str, dict[str, float]], model: str = "linear") -> flo
     return float(best.removeprefix(prefix).removesuffix(")"))
 
 
+#: The cross-validation table's names of the fitted candidates begin so.
+FITTED = ("linear (", "learned (")
+
+
 def best_fitted(table: dict[str, dict[str, float]], profiles, dt: float,
                 names: tuple[str, ...] = ()) -> LinearPredictor | FeaturePredictor:  # fmt: skip
     """The fitted candidate (linear or learned, at its best ridge) with the lowest
     cross-validated error, fitted on all ``profiles``."""
     mean = _mean_errors(table)
-    fitted = {k: v for k, v in mean.items() if k.startswith(("linear (", "learned ("))}
+    fitted = {k: v for k, v in mean.items() if k.startswith(FITTED)}
     kind = min(fitted, key=fitted.get).split(" ")[0]
     ridge = best_ridge(table, kind)
     return (fit if kind == "linear" else fit_features)(profiles, dt, ridge, names)

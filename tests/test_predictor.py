@@ -139,3 +139,16 @@ def test_the_bundled_predictor_is_what_fit_predictor_writes(tmp_path):
     shipped = P.load_predictor(P.bundled_path())
     assert type(fresh) is type(shipped) and fresh.ridge == shipped.ridge
     np.testing.assert_allclose(fresh.weights, shipped.weights, rtol=1e-9, atol=1e-12)
+
+
+def test_fit_predictor_names_the_kind_it_wrote(tmp_path, capsys, monkeypatch):
+    """Claim: where the cross-validation's fitted candidate is the learned regressor,
+    ``fit-predictor`` writes it and says so (a subclass of the linear predictor, so the
+    message must not be decided by ``isinstance(model, LinearPredictor)``)."""
+    monkeypatch.setattr(P, "best_fitted", lambda table, profiles, dt, names=(): P.fit_features(
+        profiles, dt, 10.0, names))  # fmt: skip
+    out = tmp_path / "learned.npz"
+    argv = ["fit-predictor", "car_braking_emergency", "aircraft_f16_roll_360", "--out", str(out)]
+    assert main(argv) == 0
+    assert "the learned regressor (ridge 10)" in capsys.readouterr().out
+    assert isinstance(P.load_predictor(out), P.FeaturePredictor)
