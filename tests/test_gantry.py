@@ -21,7 +21,7 @@ from atlas_mpc.config import (
 )
 from atlas_mpc.controllers.base import PlatformState
 from atlas_mpc.controllers.mpc import MpcController
-from atlas_mpc.controllers.safety import RECOVERABILITY_TOL, SafetyCheck
+from atlas_mpc.controllers.safety import LIMIT_CHECK_TOL, RECOVERABILITY_TOL, SafetyCheck
 from atlas_mpc.metrics import run_metrics
 from atlas_mpc.platform import AtlasPlatform
 from atlas_mpc.platform.contact import worst_case_params
@@ -413,9 +413,6 @@ def test_the_safety_fast_path_on_a_limit_sends_what_the_full_check_sends(gantry)
     where it only clips it to the acceleration and velocity limits). Requests
     are random ones scaled onto the full check's own scale ``s*`` times ``1 + δ``, ``δ``
     from −1e-7 to 1e-5, compared bit for bit."""
-    from atlas_mpc.controllers.base import PlatformState
-    from atlas_mpc.controllers.safety import LIMIT_CHECK_TOL
-
     base = Config()
     cfg = dataclasses.replace(base, gantry=dataclasses.replace(base.gantry, enabled=gantry))
     safety = SafetyCheck(cfg)
