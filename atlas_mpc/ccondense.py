@@ -33,19 +33,41 @@ from atlas_mpc.codegen import compiled_library
 FLAGS = ("-O3", "-march=native")
 
 _INT, _DOUBLE, _IN_INT, _IN, _OUT = "int", "double", "const int *", "const double *", "double *"
+_OUT_INT, _FLAGS, _FN = "int *", "unsigned char *", "void *"
 
-#: The kernel's argument, field by field (name, C type), in the struct's order.
+#: The kernel's argument, field by field (name, C type), in the struct's order. The
+#: screened solve's (csrc/screen.c) follow the condensing's: the stage neighbours,
+#: the warm start (the watched rows as NumPy bools, the multipliers), its work arrays,
+#: what a call reports and the LAPACK/BLAS/DAQP entry points.
 FIELDS: tuple[tuple[str, str], ...] = (
     *((n, _INT) for n in ("N", "nx", "nu", "n_w", "n_S", "n_r", "n_jr", "n_a", "n_path",
-                          "n_rows", "n_groups")),
-    ("rho", _DOUBLE),
+                          "n_rows", "n_groups", "max_iter")),
+    *((n, _DOUBLE) for n in ("rho", "feas_tol")),
     *((n, _IN_INT) for n in ("ax_ptr", "ax_i", "ax_j", "ax_nz", "bu_ptr", "bu_i", "bu_j",
                              "bu_nz", "x_start", "dyn_rows", "init_rows", "s_ptr", "s_col",
                              "s_src", "t_len", "p_len", "g_rows", "g_mask", "g_k", "h_perm",
-                             "path_rows", "sel", "u_rows")),
+                             "path_rows", "sel", "u_rows", "nbr")),
     *((n, _IN) for n in ("lbg", "lo_const", "hi_const", "jr_nz", "r", "a_nz", "g", "w")),
     *((n, _OUT) for n in ("T", "t", "P", "off", "H", "q", "lo", "hi", "H_ch", "rbuf")),
+    *((n, _FLAGS) for n in ("watch", "wnew", "added")),
+    *((n, _OUT_INT) for n in ("rowsel", "sense", "counts")),
+    *((n, _OUT) for n in ("dual", "xfree", "blo", "bup", "tol", "Mrows", "gbu", "gbl",
+                          "dstart", "lam", "vsol", "dU", "y", "v", "stats")),
+    *((n, _FN) for n in ("f_potrf", "f_potrs", "f_trsm", "f_trsv", "f_quadprog",
+                         "f_defaults", "f_dual_init")),
 )  # fmt: skip
+
+#: The DAQP release series whose public structs csrc/screen.c declares; with another,
+#: the screened solve runs in Python (CondensedQp._solve_python).
+DAQP_SERIES = "0.11."
+
+#: What the LAPACK/BLAS fields point to: SciPy's routines (scipy.linalg.cython_lapack,
+#: cython_blas), the ones scipy.linalg.lapack/blas call.
+_LAPACK = {"f_potrf": "dpotrf", "f_potrs": "dpotrs"}
+_BLAS = {"f_trsm": "dtrsm", "f_trsv": "dtrsv"}
+#: … and DAQP's entry points (exported by its extension module)
+_DAQP = {"f_quadprog": "daqp_quadprog", "f_defaults": "daqp_default_settings",
+         "f_dual_init": "daqp_dual_init_active"}  # fmt: skip
 
 _CTYPES = {_INT: ctypes.c_int, _DOUBLE: ctypes.c_double}
 
@@ -58,8 +80,9 @@ def source() -> bytes:
     """The kernel's C source with the struct of :data:`FIELDS` written in."""
     members = "\n".join(f"    {t}{'' if t.endswith('*') else ' '}{n};" for n, t in FIELDS)
     struct = f"typedef struct {{\n{members}\n}} cond_t;"
-    text = resources.files("atlas_mpc").joinpath("csrc/condense.c").read_text("utf-8")
-    return text.replace("/*@STRUCT@*/", struct).encode()
+    csrc = resources.files("atlas_mpc").joinpath("csrc")
+    text = csrc.joinpath("condense.c").read_text("utf-8").replace("/*@STRUCT@*/", struct)
+    return (text + "\n" + csrc.joinpath("screen.c").read_text("utf-8")).encode()
 
 
 class CompiledCondensing:
@@ -70,9 +93,7 @@ class CompiledCondensing:
 
     def __init__(self, lib_path, cq) -> None:
         self._lib = ctypes.CDLL(str(lib_path))
-        self._fn = self._lib.atlas_condense
-        self._fn.argtypes = [ctypes.POINTER(_Args)]
-        self._fn.restype = ctypes.c_int
+        self._fn = self._c_function("atlas_condense")
         M = cq.N * cq.nu
         n_S = cq._S.shape[0]
         ints, doubles = _layout(cq)
@@ -89,33 +110,70 @@ class CompiledCondensing:
             "hi": np.zeros(cq.n_rows), "H_ch": np.zeros((M, M)), "rbuf": np.zeros((4, M)),
         }  # fmt: skip
         self.outputs = outputs
+        self._x = np.zeros(M)
+        self._y, self._v = np.zeros(cq.n_w), np.zeros(cq.n_rows)
+        self._xyv = [a.ctypes.data for a in (self._x, self._y, self._v)]
+        screen = _screen_arrays(cq, self._y, self._v)
+        self.stats, self.counts = screen["stats"], screen["counts"]
         # every array the struct points into is kept here, alive as long as the kernel
-        self._keep = {**ints, **doubles, **self.inputs, **outputs}
+        self._keep = {**ints, **doubles, **self.inputs, **outputs, **screen}
         if not (cq._T.flags.c_contiguous and cq._t.flags.c_contiguous):
             raise ValueError("the condensing's T and t must be C-contiguous")
         sizes = {"N": cq.N, "nx": cq.nx, "nu": cq.nu, "n_w": cq.n_w, "n_S": n_S, "n_r": cq.n_r,
                  "n_jr": cq._jr.nnz, "n_a": cq._n_a, "n_path": cq.path_rows.size,
-                 "n_rows": cq.n_rows, "n_groups": ints["g_k"].size,
-                 "rho": cq.rho}  # fmt: skip
-        self._args = _Args(**sizes, **{k: v.ctypes.data for k, v in self._keep.items()})
+                 "n_rows": cq.n_rows, "n_groups": ints["g_k"].size, "max_iter": cq.max_iter,
+                 "rho": cq.rho, "feas_tol": cq.feasibility_tol}  # fmt: skip
+        #: the entry points of the screened solve, or why it runs in Python
+        entries, self.screen_reason = entry_points()
+        pointers = {k: v.ctypes.data for k, v in self._keep.items()}
+        if entries:
+            pointers.update(entries)
+        else:  # the struct's entry points stay NULL: solve() is never called
+            pointers.update(dict.fromkeys(_LAPACK | _BLAS | _DAQP, None))
+        unset = [n for n, _ in FIELDS if n not in sizes and n not in pointers]
+        if unset:
+            raise ValueError(f"the kernel's fields {unset} are not set")
+        self._args = _Args(**sizes, **pointers)
         self._ref = ctypes.byref(self._args)
-        self._rows = self._lib.atlas_rows
-        self._rows.argtypes = [ctypes.POINTER(_Args), *[ctypes.c_void_p] * 3, ctypes.c_int]
-        self._rows.restype = ctypes.c_int
-        self._x = np.zeros(M)
-        self._y, self._v = np.zeros(cq.n_w), np.zeros(cq.n_rows)
-        self._xyv = [a.ctypes.data for a in (self._x, self._y, self._v)]
+        self._rows = self._c_function("atlas_rows", *[ctypes.c_void_p] * 3, ctypes.c_int)
+        self._solve = self._c_function("atlas_solve", ctypes.c_double, ctypes.c_double)
 
-    def __call__(self, jr_nz, r, a_nz, g, w):
-        """``H`` (upper triangle, column-major), ``q``, ``C``, ``lo``, ``hi``, as
-        :meth:`CondensedQp._condense_numpy` returns them (the arrays are overwritten by
-        the next call)."""
+    def _c_function(self, name: str, *extra):
+        """The library's function ``name`` taking the struct and ``extra`` arguments."""
+        fn = getattr(self._lib, name)
+        fn.argtypes = [ctypes.POINTER(_Args), *extra]
+        fn.restype = ctypes.c_int
+        return fn
+
+    @property
+    def screens(self) -> bool:
+        """The screened solve runs in C (:meth:`solve`); else :attr:`screen_reason`."""
+        return not self.screen_reason
+
+    def solve(self, jr_nz, r, a_nz, g, w, t0: float, limit_s: float):
+        """The screened dense solve (``csrc/screen.c``) from the call's start ``t0``
+        (``time.perf_counter``) within ``limit_s`` seconds (0: no limit).
+
+        Returns ``(status, Δw)``: status 1 where the condensed Hessian is not positive
+        definite (Δw None), else 0 with DAQP's exit flag in :attr:`stats` and Δw (the
+        kernel's buffer, overwritten by the next call) where it is an optimum."""
+        self._copy_inputs(jr_nz, r, a_nz, g, w)
+        status = self._solve(self._ref, t0, limit_s)
+        return status, (self._y if status == 0 and self.stats[2] in (1, 2) else None)
+
+    def _copy_inputs(self, jr_nz, r, a_nz, g, w) -> None:
         i = self.inputs
         i["jr_nz"][:] = jr_nz
         i["r"][:] = r
         i["a_nz"][:] = a_nz
         i["g"][:] = g
         i["w"][:] = w
+
+    def __call__(self, jr_nz, r, a_nz, g, w):
+        """``H`` (upper triangle, column-major), ``q``, ``C``, ``lo``, ``hi``, as
+        :meth:`CondensedQp._condense_numpy` returns them (the arrays are overwritten by
+        the next call)."""
+        self._copy_inputs(jr_nz, r, a_nz, g, w)
         self._fn(self._ref)
         o = self.outputs
         return self.H, o["q"], o["P"][o["P"].shape[0] - o["lo"].size :], o["lo"], o["hi"]
@@ -127,6 +185,53 @@ class CompiledCondensing:
         self._x[:] = x
         self._rows(self._ref, *self._xyv, int(add_t))
         return self._y, self._v
+
+
+def _screen_arrays(cq, y: np.ndarray, v: np.ndarray) -> dict[str, np.ndarray]:
+    """The screened solve's arrays: the warm start is the condensing's own (``_watch``,
+    ``_dual``), so both paths and :meth:`CondensedQp.reset` share it."""
+    M, n = cq.N * cq.nu, cq.n_rows
+    if cq._watch.dtype != np.bool_ or cq._dual.dtype != np.float64:
+        raise ValueError("the warm start must be a bool and a float array")
+    flags = {k: np.zeros(n, dtype=np.bool_) for k in ("wnew", "added")}
+    ints = {"rowsel": np.zeros(n, dtype=np.intc), "sense": np.zeros(n, dtype=np.intc),
+            "counts": np.zeros(3, dtype=np.intc)}  # fmt: skip
+    rows = {k: np.zeros(n) for k in ("xfree", "blo", "bup", "tol", "gbu", "gbl", "dstart",
+                                      "lam")}  # fmt: skip
+    rows["xfree"], rows["vsol"], rows["dU"] = np.zeros(M), np.zeros(M), np.zeros(M)
+    return {"watch": cq._watch, "dual": cq._dual, **flags, **ints, **rows,
+            "Mrows": np.zeros((n, M)), "y": y, "v": v, "stats": np.zeros(4)}  # fmt: skip
+
+
+def entry_points() -> tuple[dict[str, int], str]:
+    """The addresses of the LAPACK, BLAS and DAQP routines the screened solve calls,
+    and "" (or none and the reason it runs in Python)."""
+    from importlib import metadata
+
+    import daqp
+    from scipy.linalg import cython_blas, cython_lapack
+
+    version = metadata.version("daqp")
+    if not version.startswith(DAQP_SERIES):
+        return {}, f"DAQP {version} (the compiled screening is written for {DAQP_SERIES}x)"
+    get = ctypes.PYFUNCTYPE(ctypes.c_void_p, ctypes.py_object, ctypes.c_char_p)(
+        ("PyCapsule_GetPointer", ctypes.pythonapi)
+    )
+    name = ctypes.PYFUNCTYPE(ctypes.c_char_p, ctypes.py_object)(
+        ("PyCapsule_GetName", ctypes.pythonapi)
+    )
+    out = {}
+    for module, table in ((cython_lapack, _LAPACK), (cython_blas, _BLAS)):
+        for field, routine in table.items():
+            capsule = module.__pyx_capi__[routine]
+            out[field] = get(capsule, name(capsule))
+    try:
+        lib = ctypes.CDLL(daqp.__file__)
+        for field, symbol in _DAQP.items():
+            out[field] = ctypes.cast(getattr(lib, symbol), ctypes.c_void_p).value
+    except (OSError, AttributeError) as exc:
+        return {}, f"DAQP's entry points not found ({exc})"
+    return out, ""
 
 
 def _layout(cq) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
@@ -163,7 +268,7 @@ def _layout(cq) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
         "bu_nz": cq._bu_nz[order_b], "x_start": x_start, "dyn_rows": cq._dyn_flat,
         "init_rows": cq.init_rows, "s_ptr": S.indptr, "s_col": S.indices, "s_src": s_src,
         "t_len": t_len, "p_len": p_len, **_groups(cq, p_len), "path_rows": cq.path_rows,
-        "sel": cq._sel, "u_rows": pr.u_index.ravel(),
+        "sel": cq._sel, "u_rows": pr.u_index.ravel(), "nbr": cq._neighbours.ravel(),
     }  # fmt: skip
     ints = {k: np.ascontiguousarray(v, dtype=np.intc) for k, v in ints.items()}
     named = (("lbg", pr.lbg), ("lo_const", cq._lo_const), ("hi_const", cq._hi_const))

@@ -275,10 +275,12 @@ class CondensedQp:
     def _buffers(self) -> None:
         """The warm start, the watched rows and the preallocated arrays of a solve."""
         pr, N, nx, nu, n_w = self.problem, self.N, self.nx, self.nu, self.n_w
-        #: multipliers of every row (zero where a row was left out), the warm start
-        self._dual: np.ndarray | None = None
-        #: rows kept from the last solve: its active rows and the rows it had to add
+        #: multipliers of every row (zero where a row was left out), the warm start, and
+        #: the rows kept from the last solve: its active rows and the rows it had to add
+        #: (both paths of the solve read and write these arrays in place)
+        self._dual = np.zeros(self.n_rows)
         self._watch = np.zeros(self.n_rows, dtype=bool)
+        self.feasibility_tol = FEASIBILITY_TOL
         self._diag = np.diag_indices(N * nu)
         self._dyn_flat = self.dyn_rows.ravel()
         # each stage's state rows are contiguous in w (ocp.build_problem adds them so)
@@ -296,7 +298,7 @@ class CondensedQp:
     def reset(self) -> None:
         """Forget the dual warm start and the watched rows (after a failure or a
         restart)."""
-        self._dual = None
+        self._dual[:] = 0.0
         self._watch[:] = False
 
     def solve(
@@ -315,8 +317,39 @@ class CondensedQp:
         checked against every row; violated rows are added and the QP is solved again
         from the current multipliers, until none is violated. A QP optimal on a subset
         of the rows that meets all of them is optimal for all of them, so the step is
-        the full QP's (module docstring).
+        the full QP's (module docstring). In compiled C where the kernel has the
+        screened solve (:attr:`~atlas_mpc.ccondense.CompiledCondensing.screens`: the same
+        step bit for bit), else in Python (:meth:`_solve_python`).
         """
+        if self.kernel is not None and self.kernel.screens:
+            return self._solve_compiled(jr_nz, r, a_nz, g, w, time_limit_s)
+        return self._solve_python(jr_nz, r, a_nz, g, w, time_limit_s)
+
+    def _solve_compiled(self, jr_nz, r, a_nz, g, w, time_limit_s: float) -> DenseQpResult:
+        """:meth:`solve` in one call of the kernel (``csrc/screen.c``), which keeps the
+        warm start (:attr:`_dual`, :attr:`_watch`) itself."""
+        t0 = time.perf_counter()
+        k = self.kernel
+        status, dw = k.solve(jr_nz, r, a_nz, g, w, t0, time_limit_s)
+        if status != 0:
+            return _not_positive_definite(self.n_w, t0)
+        (t_cond, t_qp, flag, _), (iterations, rounds, rows) = k.stats, k.counts
+        if dw is None:
+            self.reset()
+        return DenseQpResult(
+            dw=np.zeros(self.n_w) if dw is None else dw.copy(),
+            success=dw is not None,
+            status=_status(int(flag)),
+            iterations=int(iterations),
+            condense_s=float(t_cond),
+            solve_s=float(t_qp),
+            rows=int(rows),
+            rounds=int(rounds),
+        )
+
+    def _solve_python(self, jr_nz, r, a_nz, g, w, time_limit_s: float) -> DenseQpResult:
+        """:meth:`solve` in Python: the condensing (the kernel's or NumPy's), LAPACK and
+        BLAS through SciPy, DAQP through its Python interface (:meth:`_screened`)."""
         t0 = time.perf_counter()
         H, q, C, lo, hi = self._condense(jr_nz, r, a_nz, g, w)
         # least-distance form: with H = UᵀU (Cholesky) and v = U ΔU + U⁻ᵀ q the cost is
@@ -327,9 +360,7 @@ class CondensedQp:
         # problem: no factorisation, no transformation of the rows of its own).
         U, info_chol = _lapack.dpotrf(H, lower=0, clean=1, overwrite_a=1)
         if info_chol != 0:
-            return DenseQpResult(np.zeros(self.n_w), False,
-                                 "condensed Hessian not positive definite", 0,
-                                 time.perf_counter() - t0, 0.0)  # fmt: skip
+            return _not_positive_definite(self.n_w, t0)
         x_free, _ = _lapack.dpotrs(U, q, lower=0)  # H⁻¹ q; the unconstrained step is −x_free
         shift = self._products(C, x_free, step=False)[1]
         # (np.maximum/np.minimum: the same as np.clip, without its overhead)
@@ -394,7 +425,7 @@ class CondensedQp:
         watch[near[near >= 0]] = True
         tol = FEASIBILITY_TOL * (1.0 + np.minimum(np.abs(lo), np.abs(hi)))
         t_qp = 0.0
-        dual = np.zeros(self.n_rows) if self._dual is None else self._dual
+        dual = self._dual
         added = np.zeros(self.n_rows, dtype=bool)
         iterations, flag, rounds = 0, 0, 0
         rows, new, M = np.zeros(0, dtype=np.intp), np.flatnonzero(watch), None
@@ -458,8 +489,8 @@ class CondensedQp:
     def _result(self, flag, dual, added, dw, rows, iterations, rounds, t_cond, t_qp):
         success = flag in (1, 2)
         if success:
-            self._dual = dual
-            self._watch = (dual != 0.0) | added
+            self._dual[:] = dual
+            self._watch[:] = (dual != 0.0) | added
             dw = np.array(dw)  # the kernel's buffer is the next call's
         else:
             self.reset()
@@ -467,13 +498,24 @@ class CondensedQp:
         return DenseQpResult(
             dw=dw,
             success=success,
-            status=f"daqp {_EXITFLAGS.get(flag, f'exit flag {flag}')}",
+            status=_status(flag),
             iterations=iterations,
             condense_s=t_cond,
             solve_s=t_qp,
             rows=int(rows.size),
             rounds=rounds,
         )
+
+
+def _status(flag: int) -> str:
+    """DAQP's exit flag in words."""
+    return f"daqp {_EXITFLAGS.get(flag, f'exit flag {flag}')}"
+
+
+def _not_positive_definite(n_w: int, t0: float) -> DenseQpResult:
+    """The result of a condensed Hessian that has no Cholesky factor."""
+    return DenseQpResult(np.zeros(n_w), False, "condensed Hessian not positive definite", 0,
+                         time.perf_counter() - t0, 0.0)  # fmt: skip
 
 
 def _csc_from_casadi(sparsity) -> sp.csc_matrix:

@@ -173,3 +173,88 @@ def test_the_screening_neighbours_are_the_same_constraint_one_stage_apart():
                 assert nb[nb[row, side], 1 - side] == row
                 linked += 1
     assert linked > cq.n_rows  # most rows have both neighbours
+
+
+def _closed_loop_qps(config, profile):
+    """Every QP a closed loop with ``config`` solves (its condensing's arguments, in
+    order), and the loop's controller."""
+    ctrl = MpcController(config)
+    cq = ctrl.solver.backend.condensed
+    seen = []
+    solve = cq.solve
+
+    def record(*args, **kw):
+        seen.append(tuple(np.array(a) for a in args[:5]))
+        return solve(*args, **kw)
+
+    cq.solve = record
+    simulate(config, profile, ctrl, warm_up=True)
+    return seen, ctrl
+
+
+def test_the_compiled_screening_takes_the_python_screenings_steps_bit_for_bit(cache):
+    """Claim: the screened solve in C (condensing, Cholesky, screening rounds, DAQP's C
+    entry point) gives the Python path's step, rows, rounds, iterations and next warm
+    start exactly (the same routines with the same arguments), QP after QP of a
+    skid-limited roll whose active set keeps changing, warm start carried along."""
+    cfg = fast_config(8)
+    cfg = dataclasses.replace(cfg, solver=dataclasses.replace(cfg.solver, compile=True))
+    qps, ctrl = _closed_loop_qps(cfg, roll_step_profile(duration=1.5))
+    be = ctrl.solver.backend
+    pr = ctrl.problem
+    paths = {}
+    for screens in (True, False):
+        cq = CondensedQp(pr, be._jr_sp, be._a_sp, cfg.solver.regularisation,
+                         cfg.solver.qp_max_iter, compiled=True)  # fmt: skip
+        assert cq.kernel.screens, cq.kernel.screen_reason
+        if not screens:
+            cq.kernel.screen_reason = "the Python path, for the comparison"
+        paths[screens] = cq
+    rounds = []
+    for args in qps:
+        c, py = (paths[s].solve(*args) for s in (True, False))
+        assert (c.success, c.rows, c.rounds, c.iterations, c.status) == (
+            py.success, py.rows, py.rounds, py.iterations, py.status)  # fmt: skip
+        assert np.array_equal(c.dw, py.dw)
+        assert np.array_equal(paths[True]._watch, paths[False]._watch)
+        assert np.array_equal(paths[True]._dual, paths[False]._dual)
+        rounds.append(c.rounds)
+    assert len(qps) > 20 and max(rounds) >= 2 and min(rounds) <= 1  # every branch ran
+
+
+def test_the_compiled_screening_stops_at_its_time_limit_and_forgets_its_warm_start(cache):
+    """Claim: a solve whose time is up before DAQP runs fails with DAQP's time-limit
+    flag, no step and a cleared warm start, on either path; the next solve with time
+    is the Python path's again."""
+    pr, be, _, _ = _pair(fast_config(8))
+    cp = CondensedQp(pr, be._jr_sp, be._a_sp, 1e-6, 1000, compiled=True)
+    cp.kernel.screen_reason = "the Python path, for the comparison"
+    ck = CondensedQp(pr, be._jr_sp, be._a_sp, 1e-6, 1000, compiled=True)
+    points = _points(pr, be, n=3, seed=2)
+    for cq in (ck, cp):
+        first = cq.solve(*points[0])
+        assert first.success and np.any(cq._watch)
+        late = cq.solve(*points[1], time_limit_s=1e-12)
+        assert not late.success and late.status == "daqp time limit"
+        assert not np.any(cq._watch) and not np.any(cq._dual) and not np.any(late.dw)
+    np.testing.assert_array_equal(ck.solve(*points[2]).dw, cp.solve(*points[2]).dw)
+
+
+def test_with_another_daqp_series_the_screening_runs_in_python(cache, monkeypatch):
+    """Claim: the compiled screening declares DAQP 0.11's structs, so under any other
+    DAQP release it declines with the reason, and the Python path solves to the
+    compiled path's step."""
+    from importlib import metadata
+
+    pr, be, _, _ = _pair(fast_config(6))
+    native = CondensedQp(pr, be._jr_sp, be._a_sp, 1e-6, 1000, compiled=True)
+    real = metadata.version
+    monkeypatch.setattr(metadata, "version",
+                        lambda name: "0.12.0" if name == "daqp" else real(name))  # fmt: skip
+    other = CondensedQp(pr, be._jr_sp, be._a_sp, 1e-6, 1000, compiled=True)
+    assert other.kernel is not None and not other.kernel.screens
+    assert "DAQP 0.12.0" in other.kernel.screen_reason
+    assert native.kernel.screens
+    for point in _points(pr, be, n=3, seed=3):
+        a, b = other.solve(*point), native.solve(*point)
+        assert a.success and np.array_equal(a.dw, b.dw)

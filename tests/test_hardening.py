@@ -640,7 +640,7 @@ def test_package_lists_every_subpackage_and_ships_the_profiles():
     # the condensing kernel's C source is read at run time: it ships as package data
     data = meta["tool"]["setuptools"]["package-data"]["atlas_mpc"]
     shipped = {p for pattern in data for p in (REPO / "atlas_mpc").glob(pattern)}
-    assert REPO / "atlas_mpc" / "csrc" / "condense.c" in shipped
+    assert {REPO / "atlas_mpc" / "csrc" / f for f in ("condense.c", "screen.c")} <= shipped
     # and so is the predictor fitted on the bundled library ([mpc] predictor = "bundled")
     assert REPO / "atlas_mpc" / "data" / "predictor_bundled.npz" in shipped
 

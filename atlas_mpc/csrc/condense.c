@@ -50,20 +50,23 @@ static double s_value(const cond_t *c, int src)
     return 1.0;
 }
 
-static void products(const cond_t *c)
+/* P = S T and off = S t row by row; P's rows only below n_dense (off for all). */
+static void products(const cond_t *c, int n_dense)
 {
     const int M = c->N * c->nu;
-    for (int i = 0; i < c->n_S; ++i) { /* P = S T, off = S t, row by row */
+    for (int i = 0; i < c->n_S; ++i) {
         double *p = c->P + (size_t)i * M;
-        const int len = c->p_len[i];
+        const int len = c->p_len[i], dense = i < n_dense;
         double o = 0.0;
-        memset(p, 0, sizeof(double) * len);
+        if (dense)
+            memset(p, 0, sizeof(double) * len);
         for (int e = c->s_ptr[i]; e < c->s_ptr[i + 1]; ++e) {
             const int col = c->s_col[e], n = c->t_len[col];
             const double v = s_value(c, c->s_src[e]);
             const double *tr = c->T + (size_t)col * M;
-            for (int a = 0; a < n; ++a)
-                p[a] += v * tr[a];
+            if (dense)
+                for (int a = 0; a < n; ++a)
+                    p[a] += v * tr[a];
             o += v * c->t[col];
         }
         c->off[i] = o;
@@ -164,7 +167,7 @@ static void bounds(const cond_t *c)
 int atlas_condense(const cond_t *c)
 {
     recursion(c);
-    products(c);
+    products(c, c->n_S);
     cost(c);
     bounds(c);
     return 0;
