@@ -251,6 +251,40 @@ def test_safety_limits_a_command_to_the_nearest_recoverable_one():
     assert "gantry recoverability" in safe.reason
 
 
+def test_the_predicted_recoverable_end_is_the_grid_searchs_bit_for_bit(monkeypatch):
+    """Claim: the nearest recoverable acceleration found from the closed-form end
+    (checked cell by cell) is the grid search's result exactly, for random states and
+    requests moving outward and inward on every axis; the prediction holds in almost
+    every case (the search runs where it does not)."""
+    from atlas_mpc.platform.gantry import brake_command
+
+    safety = SafetyCheck(Config())
+    rng = np.random.default_rng(25)
+    searched = []
+    grid_search = safety._grid_search
+    monkeypatch.setattr(safety, "_grid_search",
+                        lambda *a: searched.append(a) or grid_search(*a))  # fmt: skip
+    cases = 0
+    amax = safety.acceleration_max
+    while cases < 400:
+        z = rng.uniform(-1, 1, 3) * safety.stroke
+        v = rng.uniform(-1, 1, 3) * safety.velocity_max
+        a = rng.uniform(-1, 1, 3) * amax
+        brake = brake_command(z, v, safety.dt, safety.a_brake)
+        bad = safety._unrecoverable(z, v, a)
+        for i in np.flatnonzero(bad & ~safety._unrecoverable(z, v, brake)).tolist():
+            got = safety._nearest_recoverable(z, v, a, brake, i)
+            # (the reference is the unpatched search: it is not counted as a fallback)
+            assert got == grid_search(z, v, i, float(a[i]), float(brake[i]))
+            cases += 1
+    assert len(searched) <= cases // 50, f"{len(searched)} of {cases} searched whole"
+    # the search's grid is np.linspace's, point for point (the search is unchanged)
+    from atlas_mpc.controllers.safety import RECOVERABILITY_GRID, _grid
+
+    for bad, good in rng.uniform(-20, 20, (200, 2)):
+        assert np.array_equal(_grid(bad, good), np.linspace(bad, good, RECOVERABILITY_GRID + 1))
+
+
 def test_persistent_solver_failure_brings_the_gantry_to_rest_inside(monkeypatch):
     """When every solve fails while the gantry moves, the fallback brakes it to rest
     inside its stroke, with no limit violated."""

@@ -63,6 +63,7 @@ than stops it in one period), so it stops inside its stroke.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -375,25 +376,80 @@ class SafetyCheck:
         even it does not (the state is beyond recovery already).
 
         Both recoverability functions are monotone in the axis's acceleration (``p⁺`` and
-        ``v⁺`` grow with it, docs/design.md §8), so the recoverable accelerations are an
-        interval. Its end nearest the request is searched on a grid between the two,
-        narrowed to the grid cell where recoverability starts, a few times over; each
-        grid is one vectorised call of the shared model functions.
+        ``v⁺`` grow with it, docs/design.md §8, and so do their rounded values), so the
+        recoverable accelerations are an interval. Its end nearest the request is
+        searched on a grid between the two, narrowed to the grid cell where
+        recoverability starts, a few times over (:meth:`_grid_search`). The cells are
+        predicted from the interval's end in closed form (:meth:`_recoverable_end`) and
+        checked, all at once, with the shared model functions: where every predicted
+        cell is the one the search would narrow to (its first point recoverable, the
+        one before not), the result is the search's, bit for bit; else the search runs.
         """
-
-        def recoverable(acc: np.ndarray) -> np.ndarray:
-            p1, v1 = double_integrator_step(z[i], v[i], acc, self.dt)
-            rec = np.asarray(recoverability(p1, v1, self.stroke[i], self.a_brake[i]))
-            return np.all(rec.reshape(2, -1) <= RECOVERABILITY_TOL, axis=0)
-
         bad, good = float(a[i]), float(brake[i])
-        if not recoverable(np.array([good]))[0]:
+        cells = self._predicted_cells(z, v, i, bad, good)
+        ok = self._recoverable_on_axis(z, v, i, np.array([good, *cells]))
+        if not ok[0]:
             return good
+        if cells and all(ok[2::2].tolist()) and not any(ok[1::2].tolist()):
+            return cells[-1]
+        return self._grid_search(z, v, i, bad, good)
+
+    def _predicted_cells(self, z, v, i: int, bad: float, good: float) -> list[float]:
+        """The ends ``(bad, good)`` of the cell each refinement of :meth:`_grid_search`
+        would narrow to, one after the other, where the recoverable interval ends at
+        the closed form's :meth:`_recoverable_end`; none where it is not finite."""
+        end = self._recoverable_end(z, v, i, upper=bad > good)
+        if not (math.isfinite(end) and math.isfinite(bad) and bad != good):
+            return []
+        cells = []
         for _ in range(RECOVERABILITY_REFINEMENTS):
-            grid = np.linspace(bad, good, RECOVERABILITY_GRID + 1)  # [0] is not, [-1] is
-            first = max(1, int(np.argmax(recoverable(grid))))
+            step = (good - bad) / RECOVERABILITY_GRID  # the points of _grid(bad, good)
+            first = min(max(math.ceil((end - bad) / step), 1), RECOVERABILITY_GRID)
+            bad, good = (first - 1) * step + bad, (
+                first * step + bad if first < RECOVERABILITY_GRID else good)  # fmt: skip
+            cells += [bad, good]
+        return cells
+
+    def _recoverable_on_axis(self, z, v, i: int, acc: np.ndarray) -> np.ndarray:
+        """Whether axis ``i``'s state one period on is recoverable under each
+        acceleration of ``acc`` (the shared model functions, vectorised)."""
+        p1, v1 = double_integrator_step(z[i], v[i], acc, self.dt)
+        rec = np.asarray(recoverability(p1, v1, self.stroke[i], self.a_brake[i]))
+        return np.all(rec.reshape(2, -1) <= RECOVERABILITY_TOL, axis=0)
+
+    def _grid_search(self, z, v, i: int, bad: float, good: float) -> float:
+        """The grid search of :meth:`_nearest_recoverable` from ``bad`` (not
+        recoverable) to ``good`` (recoverable), every grid evaluated whole."""
+        for _ in range(RECOVERABILITY_REFINEMENTS):
+            grid = _grid(bad, good)  # [0] is not recoverable, [-1] is
+            first = max(1, int(np.argmax(self._recoverable_on_axis(z, v, i, grid))))
             bad, good = float(grid[first - 1]), float(grid[first])
         return good
+
+    def _recoverable_end(self, z, v, i: int, upper: bool) -> float:
+        """The acceleration where axis ``i``'s upper (``upper``) or lower recoverability
+        function one period on reaches ``RECOVERABILITY_TOL`` [m/s²], in closed form (a
+        prediction, checked by the caller).
+
+        With ``u = v⁺ = v + T a`` the position is ``p⁺ = z + T (u + v)/2`` (the exact
+        step), so ``upper = u|u| + β u + γ`` with ``β = a_b T`` and
+        ``γ = a_b T v + 2 a_b (z − S)``, and ``lower = −(u|u| + β u + γ')`` with
+        ``γ' = a_b T v + 2 a_b (z + S)``: ``u|u| + β u`` rises strictly, so each has one
+        root, on the side of 0 where ``γ`` (less the tolerance) says.
+        """
+        T, ab, S = self.dt, float(self.a_brake[i]), float(self.stroke[i])
+        zi, vi = float(z[i]), float(v[i])
+        beta = ab * T
+        gamma = beta * vi + 2.0 * ab * (zi - S) - RECOVERABILITY_TOL if upper else (
+            beta * vi + 2.0 * ab * (zi + S) + RECOVERABILITY_TOL)  # fmt: skip
+        # u|u| + β u + γ = 0: u ≥ 0 where γ ≤ 0 (u² + β u + γ), else u < 0 (−u² + β u + γ)
+        if not math.isfinite(gamma):
+            return math.nan
+        if gamma <= 0.0:
+            u = (-beta + math.sqrt(beta * beta - 4.0 * gamma)) / 2.0
+        else:
+            u = (beta - math.sqrt(beta * beta + 4.0 * gamma)) / 2.0
+        return (u - vi) / T
 
     def _augmented(self, state: PlatformState) -> tuple[np.ndarray, np.ndarray]:
         """The lag-augmented gantry state ``(z, w)`` (:mod:`atlas_mpc.platform.gantry`)."""
@@ -495,6 +551,15 @@ class SafetyCheck:
             tau = np.zeros(3)
         s = self._torque_scale(tau, a, state.a_G)
         return SafeCommand(tau=s * tau, accel_G=a, limited=True, braked=True, reason=reason)
+
+
+def _grid(bad: float, good: float) -> np.ndarray:
+    """``RECOVERABILITY_GRID + 1`` evenly spaced points from ``bad`` to ``good``: point
+    ``j`` is ``j Δ + bad`` with ``Δ = (good − bad) / RECOVERABILITY_GRID`` and the last is
+    ``good`` (np.linspace's points, in a form a single point is computed in alike)."""
+    grid = np.arange(RECOVERABILITY_GRID + 1) * ((good - bad) / RECOVERABILITY_GRID) + bad
+    grid[-1] = good
+    return grid
 
 
 def _gantry_reason(a: np.ndarray, a_req: np.ndarray) -> str:
