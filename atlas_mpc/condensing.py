@@ -349,7 +349,16 @@ class CondensedQp:
 
     def _solve_python(self, jr_nz, r, a_nz, g, w, time_limit_s: float) -> DenseQpResult:
         """:meth:`solve` in Python: the condensing (the kernel's or NumPy's), LAPACK and
-        BLAS through SciPy, DAQP through its Python interface (:meth:`_screened`)."""
+        BLAS through SciPy, DAQP through its Python interface (:meth:`_screened`).
+
+        A linearisation point far off (finite garbage a solver reported as a success)
+        can overflow; the non-finite step that follows is a counted failure, not a
+        warning to print (the C path's arithmetic raises no NumPy warnings)."""
+        with np.errstate(over="ignore", invalid="ignore"):
+            return self._solve_numpy(jr_nz, r, a_nz, g, w, time_limit_s)
+
+    def _solve_numpy(self, jr_nz, r, a_nz, g, w, time_limit_s: float) -> DenseQpResult:
+        """:meth:`_solve_python` under its error state."""
         t0 = time.perf_counter()
         H, q, C, lo, hi = self._condense(jr_nz, r, a_nz, g, w)
         # least-distance form: with H = UᵀU (Cholesky) and v = U ΔU + U⁻ᵀ q the cost is

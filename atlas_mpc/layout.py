@@ -77,13 +77,14 @@ class Layout:
 
     def pack(self, parts: Mapping[str, Any] | None = None, **kw: Any) -> np.ndarray:
         """One NumPy vector from named parts; missing blocks are zero."""
-        values = {**(parts or {}), **kw}
-        unknown = set(values) - set(self._slices)
+        values = {**parts, **kw} if parts and kw else (parts or kw)
+        slices = self._slices
+        unknown = [n for n in values if n not in slices]
         if unknown:
             raise KeyError(f"no block(s) {sorted(unknown)} in layout {self.names}")
-        out = np.zeros(self.size)
+        out = np.zeros(self._size)
         for name, v in values.items():
-            out[self[name]] = np.asarray(v, dtype=float).ravel()
+            out[slices[name]] = np.asarray(v, dtype=float).ravel()
         return out
 
     def unpack(self, vec: Any) -> dict[str, Any]:

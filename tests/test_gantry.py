@@ -278,6 +278,17 @@ def test_the_predicted_recoverable_end_is_the_grid_searchs_bit_for_bit(monkeypat
             assert got == grid_search(z, v, i, float(a[i]), float(brake[i]))
             cases += 1
     assert len(searched) <= cases // 50, f"{len(searched)} of {cases} searched whole"
+    # a request a few ulps from the brake: cells of one number are left to the search
+    z, v = np.array([-0.13038779, 0.75249024, 0.09590114]), np.array([-0.336, 0.986, 0.130])
+    brake = brake_command(z, v, safety.dt, safety.a_brake)
+    for ulps in (1, 2, 5, 1000, 10**6):
+        for sign in (1.0, -1.0):
+            a = brake.copy()
+            for _ in range(min(ulps, 5)):
+                a[1] = np.nextafter(a[1], sign * np.inf)
+            a[1] += sign * (ulps > 5) * ulps * np.spacing(a[1])
+            got = safety._nearest_recoverable(z, v, a, brake, 1)
+            assert got == grid_search(z, v, 1, float(a[1]), float(brake[1]))
     # the search's grid is np.linspace's, point for point (the search is unchanged)
     from atlas_mpc.controllers.safety import RECOVERABILITY_GRID, _grid
 

@@ -201,6 +201,7 @@ class MpcController:
         #: times after each step's start at which the reference is asked [s]
         self.window_offsets = self.reference.offsets
         self.safety = SafetyCheck(config)
+        self._n_w = int(self.problem.w.numel())  # NLP variables
         # a predicted window (hold, decay) is trusted less the further ahead it reaches:
         # its tracking terms fade with exp(−t/τ) over the horizon (weights, so √ here)
         self._t_nodes = self.problem.stage.dt * self.problem.node_periods  # [s]
@@ -393,13 +394,13 @@ class MpcController:
         """The planned torques and gantry accelerations of a solution, or None where they
         cannot be read (a solution of the wrong shape) or are not finite: any exception
         between the solver and the command becomes a counted fallback."""
-        if np.size(res.w) != self.problem.w.numel():
+        if np.size(res.w) != self._n_w:
             return None
         try:
             taus, accels = self.problem.torques(res.w), self.problem.accelerations(res.w)
         except (IndexError, ValueError, TypeError):
             return None
-        if not (np.all(np.isfinite(taus)) and np.all(np.isfinite(accels))):
+        if not (np.isfinite(taus).all() and np.isfinite(accels).all()):
             return None
         return taus, accels
 
@@ -455,7 +456,5 @@ class MpcController:
 def _finite(res: SolveResult) -> bool:
     """Every number of a solver result is finite."""
     return bool(
-        np.all(np.isfinite(res.w))
-        and np.all(np.isfinite(res.lam_g))
-        and np.all(np.isfinite(res.lam_w))
+        np.isfinite(res.w).all() and np.isfinite(res.lam_g).all() and np.isfinite(res.lam_w).all()
     )

@@ -397,13 +397,16 @@ class SafetyCheck:
     def _predicted_cells(self, z, v, i: int, bad: float, good: float) -> list[float]:
         """The ends ``(bad, good)`` of the cell each refinement of :meth:`_grid_search`
         would narrow to, one after the other, where the recoverable interval ends at
-        the closed form's :meth:`_recoverable_end`; none where it is not finite."""
+        the closed form's :meth:`_recoverable_end`; none where it is not finite or a
+        cell shrinks to one number (the search decides those)."""
         end = self._recoverable_end(z, v, i, upper=bad > good)
         if not (math.isfinite(end) and math.isfinite(bad) and bad != good):
             return []
         cells = []
         for _ in range(RECOVERABILITY_REFINEMENTS):
             step = (good - bad) / RECOVERABILITY_GRID  # the points of _grid(bad, good)
+            if step == 0.0 or not math.isfinite(step):  # a cell of one number: searched
+                return []
             first = min(max(math.ceil((end - bad) / step), 1), RECOVERABILITY_GRID)
             bad, good = (first - 1) * step + bad, (
                 first * step + bad if first < RECOVERABILITY_GRID else good)  # fmt: skip

@@ -62,11 +62,7 @@ class DaqpBackend:
         data_s = time.perf_counter() - ta
         finite_budget = math.isfinite(budget_left_s) and budget_left_s > 0
         limit = budget_left_s if (not cold and finite_budget) else 0.0
-        # a linearisation point far off (finite garbage a solver reported as a success)
-        # can overflow; the non-finite step that follows is a counted failure, not a
-        # warning to print
-        with np.errstate(over="ignore", invalid="ignore"):
-            res = self.condensed.solve(jr_nz, r, a_nz, g, w, time_limit_s=limit)
+        res = self.condensed.solve(jr_nz, r, a_nz, g, w, time_limit_s=limit)
         status = res.status
         if not res.success:
             self.condensed.reset()
