@@ -197,8 +197,8 @@ def test_the_compiled_screening_takes_the_python_screenings_steps_bit_for_bit(ca
     entry point) gives the Python path's step, rows, rounds, iterations and next warm
     start exactly (the same routines with the same arguments), QP after QP of a
     skid-limited roll whose active set keeps changing, warm start carried along."""
-    cfg = fast_config(8)
-    cfg = dataclasses.replace(cfg, solver=dataclasses.replace(cfg.solver, compile=True))
+    cfg = fast_config(8)  # the loop's own QP data and condensing uncompiled: no build
+    cfg = dataclasses.replace(cfg, solver=dataclasses.replace(cfg.solver, compile=False))
     qps, ctrl = _closed_loop_qps(cfg, roll_step_profile(duration=1.5))
     be = ctrl.solver.backend
     pr = ctrl.problem
