@@ -613,6 +613,15 @@ class SolverParams:
         states out and solves the dense QP in the inputs by DAQP's dual active set,
         warm-started with the last multipliers; ``hpipm`` solves the sparse QP with
         its OCP structure (interior point). ``max_iter`` bounds either.
+    reversal_step : float
+        The length of the ``rti`` SQP step while a reversal holds (1: always the full
+        step). A step that turns back on the one before it (cosine below
+        ``solvers.REVERSAL_COSINE``) is a 2-cycle of the Gauss–Newton iteration: where
+        the dynamics' curvature the Gauss–Newton Hessian leaves out is large (large
+        multipliers, an unreachable reference), its fixed point is unstable (docs/design.md
+        §10). The damped step ``w + α Δw`` moves its eigenvalue ``λ`` to ``1 − α (1 − λ)``.
+    reversal_hold : float
+        How long the shortened step is kept after the last reversal [s].
     """
 
     name: str = param("rti", "", "preset", kind="choice", choices=SOLVERS)
@@ -636,6 +645,12 @@ class SolverParams:
     qp_tol: float = param(1e-4, "", "hpipm's residual tolerances", lo=1e-14, hi=1.0)
     qp_solver: str = param("daqp", "", "the rti QP back-end", kind="choice", choices=QP_SOLVERS)
     qp_max_iter: int = param(1000, "", "iterations per QP of rti", kind="int", lo=1, hi=100_000)
+    reversal_step: float = param(
+        0.5, "", "rti's SQP step length while a reversal holds (1: none)", lo=0.05, hi=1.0
+    )
+    reversal_hold: float = param(
+        1.0, "s", "how long the shortened step is kept after a reversal", lo=0.0, hi=3600.0
+    )
 
     def __post_init__(self) -> None:
         validate(self, "solver")

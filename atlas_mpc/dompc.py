@@ -192,8 +192,9 @@ class DoMpcSolver:
         self._mpc = mpc
         self._started = False
 
-    def solve(self, p, w0, lam_g0=None, lam_w0=None) -> SolveResult:
-        """One ``make_step`` from the initial state in ``p``; the plan mapped to ``w``."""
+    def solve(self, p, w0, lam_g0=None, lam_w0=None, previous_step=None) -> SolveResult:
+        """One ``make_step`` from the initial state in ``p``; the plan mapped to ``w``
+        (the warm start, multipliers and ``previous_step`` are do-mpc's own)."""
         pr = self.problem
         N = pr.horizon_steps
         t0 = time.perf_counter()

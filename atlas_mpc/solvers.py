@@ -34,6 +34,13 @@ class SolveResult:
     iterations : int
     solve_time_s : float
         Wall time of the solver call [s].
+    step : ndarray or None
+        The last full SQP step ``Δw`` (``rti``; None for IPOPT or without a step): the
+        step the next call compares its first one with (``previous_step``), moved as
+        the warm start is moved (``MpcProblem.shift``).
+    step_length : float
+        The length ``α`` of the last SQP step taken, ``w ← w + α Δw`` (1: the full
+        step; below 1 while a reversal holds, ``SolverParams.reversal_step``).
     """
 
     w: np.ndarray
@@ -44,6 +51,8 @@ class SolveResult:
     status: str
     iterations: int
     solve_time_s: float
+    step: np.ndarray | None = None
+    step_length: float = 1.0
 
 
 def _casadi_message(exc: BaseException) -> str:
@@ -121,8 +130,10 @@ class NlpSolver:
         w0: np.ndarray,
         lam_g0: np.ndarray | None = None,
         lam_w0: np.ndarray | None = None,
+        previous_step: np.ndarray | None = None,
     ) -> SolveResult:
-        """Solve for parameters ``p`` from the initial guess ``w0`` (and multipliers)."""
+        """Solve for parameters ``p`` from the initial guess ``w0`` (and multipliers);
+        ``previous_step`` is for the real-time iteration's signature and not used."""
         pr = self.problem
         args = {"x0": w0, "p": p, "lbx": pr.lbw, "ubx": pr.ubw, "lbg": pr.lbg, "ubg": pr.ubg}
         if lam_g0 is not None:
@@ -173,6 +184,60 @@ class NlpSolver:
 #: units] below which it counts as converged.
 COLD_SQP_ITERATIONS = 10
 COLD_STEP_TOL = 1e-6
+#: An SQP step whose cosine with the step before it is below this turns back on it: a
+#: 2-cycle of the Gauss–Newton iteration (``SolverParams.reversal_step``). On the 32
+#: bundled profiles the full-step rti has 0–1 such steps, except the f16 pull-up: 322
+#: of 1201, 303 of them below −0.8.
+REVERSAL_COSINE = -0.5
+#: Steps shorter than this (2-norm, in the NLP's scaled variables) are not compared: a
+#: converged iteration's steps point anywhere. The pull-up's reversing steps are about
+#: 20 long, the bundled profiles' median steps 0.02–1.
+REVERSAL_MIN_STEP = 1e-2
+
+
+class ReversalDamping:
+    """The SQP step length of the real-time iteration (docs/design.md §10).
+
+    The Gauss–Newton Hessian ``2 Jᵣᵀ Jᵣ`` leaves out the curvature of the dynamics
+    weighted by their multipliers, ``Σ λᵢ ∇² Fᵢ``. Where the multipliers are large (an
+    unreachable reference: the f16 pull-up's 2.25 g) that curvature is of the Hessian's
+    own size, and the full-step iteration's fixed point, the NLP's optimum, is unstable:
+    started there, its steps grow by 2.2× a step with alternating sign. In closed loop
+    the plan then flips between two active sets every period. A damped step
+    ``w + α Δw`` moves the iteration's eigenvalue ``λ`` to ``1 − α (1 − λ)``: −2.2
+    becomes −0.6 at ``α = 0.5``.
+
+    A step reverses when its cosine with the step before it (the previous call's last
+    step, moved as the warm start was) is below :data:`REVERSAL_COSINE`; from then on,
+    for ``hold_steps`` calls, every step is shortened to ``alpha``. Elsewhere the step
+    is the full one, so where the iteration converges nothing changes.
+    """
+
+    def __init__(self, alpha: float, hold_steps: int) -> None:
+        self.alpha = float(alpha)
+        self.hold_steps = int(hold_steps)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget every reversal (a cold start, a new run)."""
+        self._calls = 0
+        self._until = -1  # the last call of the hold
+        #: the calls in which a reversal was detected
+        self.reversals = 0
+
+    def next_call(self) -> None:
+        self._calls += 1
+
+    def length(self, step: np.ndarray, previous: np.ndarray | None) -> float:
+        """The length of ``step`` given the step before it (None: not known)."""
+        if self.alpha >= 1.0:
+            return 1.0
+        if previous is not None and previous.shape == step.shape:
+            a, b = float(np.sqrt(step @ step)), float(np.sqrt(previous @ previous))
+            if min(a, b) >= REVERSAL_MIN_STEP and float(step @ previous) < REVERSAL_COSINE * a * b:
+                self._until = self._calls + self.hold_steps
+                self.reversals += 1
+        return self.alpha if self._calls <= self._until else 1.0
 
 
 class RtiSolver:
@@ -207,6 +272,9 @@ class RtiSolver:
             k: [] for k in ("qp_data_s", "condense_s", "qp_s", "qp_iterations", "qp_rows",
                             "qp_rounds")
         }  # fmt: skip
+        hold = round(params.reversal_hold / problem.stage.dt)
+        #: the SQP step length (shortened while a 2-cycle is detected)
+        self.damping = ReversalDamping(params.reversal_step, hold)
 
     @property
     def dense(self) -> bool:
@@ -220,6 +288,7 @@ class RtiSolver:
 
         self.backend.reset()
         self.backend.failed = FailedQps()
+        self.damping.reset()
         for v in self.profile.values():
             v.clear()
 
@@ -229,6 +298,7 @@ class RtiSolver:
         w0: np.ndarray,
         lam_g0: np.ndarray | None = None,
         lam_w0: np.ndarray | None = None,
+        previous_step: np.ndarray | None = None,
     ) -> SolveResult:
         """``params.sqp_iterations`` Gauss–Newton SQP steps from ``w0``.
 
@@ -236,6 +306,12 @@ class RtiSolver:
         iterates up to ``COLD_SQP_ITERATIONS`` times with a patient QP solver,
         regardless of the time budget: the real-time iteration needs a converged
         point to start from.
+
+        ``previous_step`` is the last call's last full step (``SolveResult.step``)
+        moved as ``w0`` was moved from that call's result (``MpcProblem.shift``); the
+        first step is compared with it, each later one with the step before it, and a
+        step that reverses its predecessor shortens the steps (:class:`ReversalDamping`;
+        not on a cold start, which takes full steps and forgets every reversal).
         """
         pr = self.problem
         cold = lam_g0 is None
@@ -243,13 +319,17 @@ class RtiSolver:
         if cold:
             iterations = max(COLD_SQP_ITERATIONS, iterations)
             self.backend.reset()
+            self.damping.reset()
+            previous_step = None
+        self.damping.next_call()
         t0 = time.perf_counter()
         budget = self.params.time_budget_ms / 1e3
         w = np.asarray(w0, float).copy()
         lam_g = np.zeros(pr.g.numel()) if lam_g0 is None else lam_g0
         lam_w = np.zeros(w.size) if lam_w0 is None else lam_w0
-        status, done, cost = "not started", 0, float("nan")
+        status, done, cost, alpha = "not started", 0, float("nan"), 1.0
         steps = []
+        last = previous_step
         try:
             for _ in range(iterations):
                 step = self.backend.step(
@@ -260,8 +340,17 @@ class RtiSolver:
                 if step.dw is None:
                     status += "; the last full SQP step is the result"
                     break
-                w = w + step.dw
-                lam_g, lam_w = step.lam_g, step.lam_w
+                # the cold start's iterations take full steps (a start from rest may
+                # turn back on its way; the hold would outlast it)
+                alpha = 1.0 if cold else self.damping.length(step.dw, last)
+                last = step.dw
+                if alpha < 1.0:  # the damped step and multipliers (ReversalDamping)
+                    w = w + alpha * step.dw
+                    lam_g = lam_g + alpha * (step.lam_g - lam_g)
+                    lam_w = lam_w + alpha * (step.lam_w - lam_w)
+                else:
+                    w = w + step.dw
+                    lam_g, lam_w = step.lam_g, step.lam_w
                 done += 1
                 elapsed = time.perf_counter() - t0
                 if cold and float(np.max(np.abs(step.dw))) < COLD_STEP_TOL:
@@ -283,6 +372,8 @@ class RtiSolver:
             status=status,
             iterations=done,
             solve_time_s=time.perf_counter() - t0,
+            step=last if done and not cold else None,  # a cold start hands on no step
+            step_length=alpha,
         )
 
     def _record(self, steps) -> None:

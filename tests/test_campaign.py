@@ -48,13 +48,13 @@ def faulty(rng: np.random.Generator, controller: MpcController, share: float) ->
     real = controller.solver.solve
     n_w = controller.problem.w.numel()
 
-    def solve(p, w0, lam_g=None, lam_w=None):
+    def solve(p, w0, lam_g=None, lam_w=None, previous_step=None):
         if rng.uniform() >= share:
-            return real(p, w0, lam_g, lam_w)
+            return real(p, w0, lam_g, lam_w, previous_step)
         kind = FAULTS[rng.integers(len(FAULTS))]
         if kind == "raise":
             raise RuntimeError("injected solver exception")
-        res = real(p, w0, lam_g, lam_w)
+        res = real(p, w0, lam_g, lam_w, previous_step)
         if kind == "nan":
             return dataclasses.replace(res, w=np.full(n_w, np.nan))
         if kind == "garbage":

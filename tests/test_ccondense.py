@@ -105,6 +105,7 @@ def test_a_sequence_of_solves_takes_the_same_steps(cache):
         np.testing.assert_allclose(sk.dw, sn.dw, rtol=0, atol=STEP_TOL)
 
 
+@pytest.mark.slow
 def test_a_closed_loop_scores_the_same_with_the_kernel(cache):
     """Claim: the controller with the compiled condensing (QP data compiled too) runs a
     skid-limited roll to the E of the uncompiled one (E_TOL), with no violation."""

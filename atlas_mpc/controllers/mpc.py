@@ -248,6 +248,9 @@ class MpcController:
         self._w: np.ndarray | None = None
         self._lam_g: np.ndarray | None = None
         self._lam_w: np.ndarray | None = None
+        # the last accepted solve's last SQP step, moved as the warm start (rti: its
+        # first step is compared with it, solvers.ReversalDamping)
+        self._step: np.ndarray | None = None
         # the last accepted plan: torques (N, 3) [N·m] and gantry accelerations (N, 3)
         self._plan: tuple[np.ndarray, np.ndarray] | None = None
         self._plan_age = 0  # steps since that plan was computed
@@ -281,6 +284,7 @@ class MpcController:
         self.reference.reset()
         if res.success and _finite(res) and self._plan_of(res) is not None:
             self._w, self._lam_g, self._lam_w = res.w, res.lam_g, res.lam_w
+            self._step = self._step_of(res, shifted=False)  # the first step starts from w
             self._started = True
         return res
 
@@ -363,6 +367,7 @@ class MpcController:
             self._failures = 0
             tc = time.perf_counter()
             self._w, self._lam_g, self._lam_w = pr.shift(res.w), res.lam_g, res.lam_w
+            self._step = self._step_of(res)
             self.step_parts["shift"].append(time.perf_counter() - tc)
             self._started = True
             tc = time.perf_counter()
@@ -404,11 +409,19 @@ class MpcController:
             return None
         return taus, accels
 
+    def _step_of(self, res: SolveResult, shifted: bool = True) -> np.ndarray | None:
+        """A result's last SQP step, moved as its ``w`` is for the next warm start
+        (None where there is none, or it is not a finite vector of the NLP's size)."""
+        step = res.step
+        if step is None or np.size(step) != self._n_w or not np.isfinite(step).all():
+            return None
+        return self.problem.shift(step) if shifted else np.asarray(step, float)
+
     def _solve(self, p: np.ndarray, w0: np.ndarray) -> SolveResult:
         """The solver's result; any exception it raises becomes a failed result."""
         t0 = time.perf_counter()
         try:
-            return self.solver.solve(p, w0, self._lam_g, self._lam_w)
+            return self.solver.solve(p, w0, self._lam_g, self._lam_w, previous_step=self._step)
         except Exception as exc:
             if "KeyboardInterrupt" in str(exc):  # an interrupt inside the solver is no fault
                 raise KeyboardInterrupt(str(exc)) from None
@@ -435,6 +448,7 @@ class MpcController:
         pr = self.problem
         self._failures += 1
         self._plan_age += 1
+        self._step = None  # the next solve's first step has no predecessor
         if self._failures >= RESTART_AFTER_FAILURES or self._w is None:
             self._w = pr.initial_guess(x0)
             self._lam_g = np.zeros(pr.g.numel())
