@@ -193,6 +193,11 @@ REVERSAL_COSINE = -0.5
 #: converged iteration's steps point anywhere. The pull-up's reversing steps are about
 #: 20 long, the bundled profiles' median steps 0.02–1.
 REVERSAL_MIN_STEP = 1e-2
+#: reversing steps in a row that start the shortened steps (fewer are a transient's
+#: overshoot, which the full step damps out: up to 3 in a row at 20 Hz on a step input)
+REVERSAL_RUN = 5
+#: a cycle back within a hold of the last one doubles the hold, up to this many times
+REVERSAL_HOLD_GROWTH = 8
 
 
 class ReversalDamping:
@@ -208,9 +213,13 @@ class ReversalDamping:
     becomes −0.6 at ``α = 0.5``.
 
     A step reverses when its cosine with the step before it (the previous call's last
-    step, moved as the warm start was) is below :data:`REVERSAL_COSINE`; from then on,
-    for ``hold_steps`` calls, every step is shortened to ``alpha``. Elsewhere the step
-    is the full one, so where the iteration converges nothing changes.
+    step, moved as the warm start was) is below :data:`REVERSAL_COSINE`. After
+    :data:`REVERSAL_RUN` reversing steps in a row (a cycle; a few are a transient's
+    overshoot, which the full step damps out), every step for ``hold_steps`` calls is
+    shortened to ``alpha``. Where the cycle comes back within ``hold_steps`` of the end
+    of the last hold (the fixed point is still unstable), the new hold is twice the
+    last, up to :data:`REVERSAL_HOLD_GROWTH` ``hold_steps``. Elsewhere the step is the
+    full one, so where the iteration converges nothing changes.
     """
 
     def __init__(self, alpha: float, hold_steps: int) -> None:
@@ -222,21 +231,33 @@ class ReversalDamping:
         """Forget every reversal (a cold start, a new run)."""
         self._calls = 0
         self._until = -1  # the last call of the hold
-        #: the calls in which a reversal was detected
+        self._run = 0  # reversing steps in a row
+        self._hold = self.hold_steps  # the length of the last hold [calls]
+        #: the steps that reversed the one before them
         self.reversals = 0
+        #: the holds started (runs of REVERSAL_RUN reversing steps)
+        self.holds = 0
 
     def next_call(self) -> None:
         self._calls += 1
 
     def length(self, step: np.ndarray, previous: np.ndarray | None) -> float:
         """The length of ``step`` given the step before it (None: not known)."""
-        if self.alpha >= 1.0:
-            return 1.0
+        reverses = False  # counted with alpha = 1 too: the signal without its remedy
         if previous is not None and previous.shape == step.shape:
             a, b = float(np.sqrt(step @ step)), float(np.sqrt(previous @ previous))
-            if min(a, b) >= REVERSAL_MIN_STEP and float(step @ previous) < REVERSAL_COSINE * a * b:
-                self._until = self._calls + self.hold_steps
-                self.reversals += 1
+            reverses = min(a, b) >= REVERSAL_MIN_STEP and float(step @ previous) < (
+                REVERSAL_COSINE * a * b
+            )
+        self._run = self._run + 1 if reverses else 0
+        self.reversals += reverses
+        if self._run >= REVERSAL_RUN:
+            if self._calls > self._until:  # a new hold
+                again = self.holds > 0 and self._calls - self._until <= self.hold_steps
+                cap = REVERSAL_HOLD_GROWTH * self.hold_steps
+                self._hold = min(2 * self._hold, cap) if again else self.hold_steps
+                self.holds += 1
+            self._until = self._calls + self._hold
         return self.alpha if self._calls <= self._until else 1.0
 
 

@@ -17,7 +17,14 @@ from atlas_mpc.jobs import load_reference
 from atlas_mpc.metrics import run_metrics
 from atlas_mpc.profiles.core import Profile
 from atlas_mpc.simulation import simulate
-from atlas_mpc.solvers import REVERSAL_MIN_STEP, NlpSolver, ReversalDamping, RtiSolver
+from atlas_mpc.solvers import (
+    REVERSAL_HOLD_GROWTH,
+    REVERSAL_MIN_STEP,
+    REVERSAL_RUN,
+    NlpSolver,
+    ReversalDamping,
+    RtiSolver,
+)
 
 PULL_UP = Path(__file__).parents[1] / "cueing_profiles" / "aircraft_f16_pull_up.csv"
 #: A first torque that moves by more than this one period and back the next [N·m] flips.
@@ -30,29 +37,67 @@ RETURN_TOL = 1e-3
 PULL_UP_TIME = 4.5
 
 
-def test_a_reversing_step_shortens_the_steps_for_the_hold_then_the_full_step_returns():
-    """Claim: a step whose cosine with the one before it is below −0.5 shortens this and
-    the next ``hold_steps`` calls' steps to ``alpha``; then the step is the full one;
-    steps shorter than REVERSAL_MIN_STEP and ``alpha = 1`` never shorten anything."""
-    s = np.array([1.0, 0.2, 0.0])
-    d = ReversalDamping(0.5, hold_steps=3)
-    lengths = []
-    for step, previous in [(s, None), (-s, s), (s, -s), (2 * s, s), (s, s), (s, s), (s, s)]:
-        d.next_call()
-        lengths.append(d.length(step, previous))
-    # call 2 reverses call 1 (hold to call 5); call 3 reverses call 2 (hold to call 6)
-    assert lengths == [1.0, 0.5, 0.5, 0.5, 0.5, 0.5, 1.0]
-    assert d.reversals == 2
+def _lengths(damping: ReversalDamping, calls) -> list[float]:
+    out = []
+    for step, previous in calls:
+        damping.next_call()
+        out.append(damping.length(step, previous))
+    return out
+
+
+def _alternating(s: np.ndarray, n: int) -> list:
+    """n calls whose steps each reverse the one before."""
+    return [((-1) ** (k + 1) * s, (-1) ** k * s) for k in range(n)]
+
+
+def test_a_run_of_reversing_steps_shortens_the_steps_for_the_hold_then_the_full_step_returns():
+    """Claim: a step whose cosine with the one before it is below −0.5 reverses it; fewer
+    than REVERSAL_RUN in a row (a transient's overshoot) change nothing, REVERSAL_RUN in
+    a row shorten this and the next ``hold_steps`` calls' steps to ``alpha``; then the
+    step is the full one. Steps shorter than REVERSAL_MIN_STEP, steps at right angles and
+    ``alpha = 1`` never shorten anything."""
+    s, hold = np.array([1.0, 0.2, 0.0]), 3
+    d = ReversalDamping(0.5, hold_steps=hold)
+    calls = _alternating(s, REVERSAL_RUN - 1) + [(s, s)] + _alternating(s, REVERSAL_RUN)
+    calls += [(s, s)] * (hold + 1)
+    lengths = _lengths(d, calls)
+    short = [1.0] * (2 * REVERSAL_RUN - 1) + [0.5] * (hold + 1) + [1.0]
+    assert lengths == short
+    assert d.reversals == 2 * REVERSAL_RUN - 1 and d.holds == 1
     tiny = 0.5 * REVERSAL_MIN_STEP * s / np.linalg.norm(s)
-    d = ReversalDamping(0.5, hold_steps=3)
-    d.next_call()
-    assert d.length(-tiny, tiny) == 1.0 and d.reversals == 0
-    d = ReversalDamping(1.0, hold_steps=3)
-    d.next_call()
-    assert d.length(-s, s) == 1.0
-    d = ReversalDamping(0.5, hold_steps=3)  # at right angles: no reversal
-    d.next_call()
-    assert d.length(np.array([0.0, 0.0, 1.0]), s) == 1.0
+    d = ReversalDamping(0.5, hold_steps=hold)
+    assert set(_lengths(d, _alternating(tiny, 2 * REVERSAL_RUN))) == {1.0}
+    assert d.reversals == 0
+    d = ReversalDamping(1.0, hold_steps=hold)  # disabled: counted, never shortened
+    assert set(_lengths(d, _alternating(s, 2 * REVERSAL_RUN))) == {1.0}
+    assert d.reversals == 2 * REVERSAL_RUN
+    d = ReversalDamping(0.5, hold_steps=hold)  # at right angles: no reversal
+    right = np.array([0.0, 0.0, 1.0])
+    assert set(_lengths(d, [(right, s), (s, right)] * REVERSAL_RUN)) == {1.0}
+    assert d.reversals == 0
+
+
+def _hold_length(damping: ReversalDamping, s: np.ndarray) -> int:
+    """A run of REVERSAL_RUN reversing steps, then steps along the last one until a
+    full step: the calls shortened after the run's last one."""
+    assert _lengths(damping, _alternating(s, REVERSAL_RUN))[-1] < 1.0
+    shortened = 0
+    while _lengths(damping, [(s, s)]) != [1.0]:
+        shortened += 1
+    return shortened
+
+
+def test_a_cycle_back_within_a_hold_of_the_last_doubles_the_hold_up_to_its_cap():
+    """Claim: a run that ends within ``hold_steps`` calls of the last hold's end holds
+    twice as long as the last hold, up to REVERSAL_HOLD_GROWTH · ``hold_steps``; a run
+    after a longer quiet spell holds ``hold_steps`` again."""
+    s, hold = np.array([1.0, -0.5]), 2 * REVERSAL_RUN
+    d = ReversalDamping(0.5, hold_steps=hold)
+    holds = [_hold_length(d, s) for _ in range(6)]
+    assert holds == [min(2**k, REVERSAL_HOLD_GROWTH) * hold for k in range(6)]
+    _lengths(d, [(s, s)] * hold)
+    assert _hold_length(d, s) == hold
+    assert d.holds == 7
 
 
 def _pull_up(seconds: float) -> Profile:
@@ -77,10 +122,12 @@ def _config(reversal_step: float) -> Config:
 
 @pytest.mark.slow
 def test_on_the_pull_up_the_plan_no_longer_flips_and_scores_as_ipopt(cache):
-    """Claim: over the pull-up's first 2.5 s (its 2-cycle starts at 0.67 s) the full-step
-    rti's first torque flips in more than a third of the steps; with the default
-    shortened step in under 5 %, with no violation and an E no worse."""
-    prof = _pull_up(2.5)
+    """Claim: over the pull-up's first 3.5 s (its 2-cycle runs from 0.67 s to 3.9 s;
+    IPOPT's torque does not flip there) the full-step rti's first torque flips in more
+    than a third of the steps; with the default shortened step in under 5 % (11 of 351
+    when written: 4 as the cycle starts, 7 as it comes back after the first hold), with
+    no violation and an E no worse."""
+    prof = _pull_up(3.5)
     runs = {}
     for alpha in (1.0, Config().solver.reversal_step):
         cfg = _config(alpha)
