@@ -245,9 +245,9 @@ class ReversalDamping:
         """The length of ``step`` given the step before it (None: not known)."""
         reverses = False  # counted with alpha = 1 too: the signal without its remedy
         if previous is not None and previous.shape == step.shape:
-            a, b = float(np.sqrt(step @ step)), float(np.sqrt(previous @ previous))
-            reverses = min(a, b) >= REVERSAL_MIN_STEP and float(step @ previous) < (
-                REVERSAL_COSINE * a * b
+            aa, bb = float(step @ step), float(previous @ previous)
+            reverses = min(aa, bb) >= REVERSAL_MIN_STEP**2 and float(step @ previous) < (
+                REVERSAL_COSINE * math.sqrt(aa * bb)
             )
         self._run = self._run + 1 if reverses else 0
         self.reversals += reverses

@@ -21,6 +21,7 @@ Per step ``k``:
 
 from __future__ import annotations
 
+import math
 import time
 from collections import deque
 
@@ -413,8 +414,8 @@ class MpcController:
         """A result's last SQP step, moved as its ``w`` is for the next warm start
         (None where there is none, or it is not a finite vector of the NLP's size)."""
         step = res.step
-        if step is None or np.size(step) != self._n_w or not np.isfinite(step).all():
-            return None
+        if step is None or np.size(step) != self._n_w or not math.isfinite(step @ step):
+            return None  # (the squared norm is finite only where every entry is)
         return self.problem.shift(step) if shifted else np.asarray(step, float)
 
     def _solve(self, p: np.ndarray, w0: np.ndarray) -> SolveResult:
