@@ -615,13 +615,16 @@ class SolverParams:
         its OCP structure (interior point). ``max_iter`` bounds either.
     reversal_step : float
         The length of the ``rti`` SQP step while a reversal holds (1: always the full
-        step). A step that turns back on the one before it (cosine below
-        ``solvers.REVERSAL_COSINE``) is a 2-cycle of the Gauss–Newton iteration: where
-        the dynamics' curvature the Gauss–Newton Hessian leaves out is large (large
-        multipliers, an unreachable reference), its fixed point is unstable (docs/design.md
-        §10). The damped step ``w + α Δw`` moves its eigenvalue ``λ`` to ``1 − α (1 − λ)``.
+        step). Steps that each turn back on the one before (cosine below
+        ``solvers.REVERSAL_COSINE``), ``solvers.REVERSAL_RUN`` in a row, are a 2-cycle
+        of the Gauss–Newton iteration: where the dynamics' curvature the Gauss–Newton
+        Hessian leaves out is large (large multipliers, an unreachable reference), its
+        fixed point is unstable (docs/design.md §10). The damped step ``w + α Δw``
+        moves its eigenvalue ``λ`` to ``1 − α (1 − λ)``.
     reversal_hold : float
-        How long the shortened step is kept after the last reversal [s].
+        How long the shortened step is kept after such a run [s]; a run that comes
+        back within this time of the last hold's end doubles the hold (up to
+        ``solvers.REVERSAL_HOLD_GROWTH`` times).
     """
 
     name: str = param("rti", "", "preset", kind="choice", choices=SOLVERS)
@@ -649,7 +652,7 @@ class SolverParams:
         0.5, "", "rti's SQP step length while a reversal holds (1: none)", lo=0.05, hi=1.0
     )
     reversal_hold: float = param(
-        1.0, "s", "how long the shortened step is kept after a reversal", lo=0.0, hi=3600.0
+        1.0, "s", "how long the shortened step is kept after a cycle is seen", lo=0.0, hi=3600.0
     )
 
     def __post_init__(self) -> None:
