@@ -1,7 +1,7 @@
 """The real-time iteration's step length (:class:`atlas_mpc.solvers.ReversalDamping`):
 where the full-step Gauss–Newton iteration's fixed point is unstable (the f16 pull-up's
-unreachable 2.25 g), a step that reverses the one before it shortens the steps, and the
-plan no longer flips from period to period."""
+unreachable 2.25 g), a run of steps that each reverse the one before shortens the
+steps, and the plan no longer flips from period to period."""
 
 from __future__ import annotations
 
@@ -114,10 +114,7 @@ def _flips(tau: np.ndarray) -> int:
 
 
 def _config(reversal_step: float) -> Config:
-    base = Config()
-    return dataclasses.replace(
-        base, solver=dataclasses.replace(base.solver, reversal_step=reversal_step)
-    )
+    return Config().replace("solver.reversal_step", reversal_step)
 
 
 @pytest.mark.slow
@@ -128,12 +125,11 @@ def test_on_the_pull_up_the_plan_no_longer_flips_and_scores_as_ipopt(cache):
     when written: 4 as the cycle starts, 7 as it comes back after the first hold), with
     no violation and an E no worse."""
     prof = _pull_up(3.5)
-    runs = {}
-    for alpha in (1.0, Config().solver.reversal_step):
-        cfg = _config(alpha)
+    runs = []
+    for cfg in (_config(1.0), Config()):
         res = simulate(cfg, prof, MpcController(cfg), warm_up=True)
-        runs[alpha] = (res, run_metrics(res, cfg))
-    (full, m_full), (damped, m_damped) = runs[1.0], runs[Config().solver.reversal_step]
+        runs.append((res, run_metrics(res, cfg)))
+    (full, m_full), (damped, m_damped) = runs
     n = full.t.size
     assert _flips(full.tau_cmd) > n / 3
     assert _flips(damped.tau_cmd) < 0.05 * n
