@@ -34,6 +34,7 @@ from atlas_mpc.platform.gantry import (
 )
 from atlas_mpc.profiles import Profile
 from atlas_mpc.reference import OracleSource
+from atlas_mpc.rotations import quat_to_rotation
 from atlas_mpc.simulation import Plant, simulate
 
 #: Agreement of closed forms with scipy's adaptive integration.
@@ -454,15 +455,14 @@ def test_the_safety_fast_path_on_a_limit_sends_what_the_full_check_sends(gantry)
     full check's tolerance (as the MPC plans them: on the limit to the QP's tolerance)
     passes the fast path through its bound on the torque scale's loss, and the fast path
     still returns exactly the full check's command, also just beyond the tolerance where
-    the full check scales it, and after a gantry command the full check limits (also
-    where it only clips it to the acceleration and velocity limits). Requests
+    the full check scales it, and after a gantry command the full check limits. Requests
     are random ones scaled onto the full check's own scale ``s*`` times ``1 + δ``, ``δ``
     from −1e-7 to 1e-5, compared bit for bit."""
     base = Config()
     cfg = dataclasses.replace(base, gantry=dataclasses.replace(base.gantry, enabled=gantry))
     safety = SafetyCheck(cfg)
     rng = np.random.default_rng(11)
-    on_limit = scaled = gantry_limited = after_gantry = clipped = 0
+    on_limit = scaled = gantry_limited = 0
     for _ in range(600):
         q = rng.normal(size=4)
         state = PlatformState(
@@ -487,12 +487,118 @@ def test_the_safety_fast_path_on_a_limit_sends_what_the_full_check_sends(gantry)
             assert (got.limited, got.braked, got.reason) == (ref.limited, ref.braked, ref.reason)
             fast = safety._unchanged(state, req, accel) is not None
             on_limit += fast and delta > 0
-            # the bound after the gantry's check, where the fast path did not apply
-            after_gantry += not fast and safety._torque_unscaled(state, req, ref.accel_G)
-            clipped += not fast and safety._clipped_only(state, req, accel) is not None
             scaled += ref.limited
             if delta > 2 * LIMIT_CHECK_TOL:
                 assert not fast  # beyond the tolerance: the full check scales it
     assert on_limit > 100 and scaled > 100  # both outcomes were exercised
-    # and the bound after the gantry's limits, with the gantry command only clipped
-    assert (gantry_limited > 10 and after_gantry > 10 and clipped > 10) or not gantry
+    assert gantry_limited > 10 or not gantry  # and requests the gantry's checks limit
+
+
+#: Agreement of the compiled full check's scales and gantry commands with their NumPy
+#: counterparts: the same operations, summed in another order (a few ulps).
+COMPILED_TOL = 1e-12
+#: A torque scale below this is rounding's (a margin of a few ulps over its rate).
+ROUNDING_SCALE = 1e-9
+
+
+def _random_state(rng, scale: float = 1.0) -> PlatformState:
+    q = rng.normal(size=4)
+    return PlatformState(
+        q=q / np.linalg.norm(q),
+        omega_B=rng.normal(scale=rng.choice([0.3, 3.0, 12.0]), size=3),
+        p_G=rng.uniform(-1.0, 1.0, 3) * rng.choice([0.1, 0.5, 0.9]) * scale,
+        v_G=rng.normal(scale=rng.choice([0.05, 0.5, 2.0]), size=3) * scale,
+        a_G=rng.normal(scale=rng.choice([0.1, 2.0]), size=3) * scale,
+    )
+
+
+@pytest.mark.parametrize("gantry", [True, False], ids=["6dof", "sphere"])
+def test_the_compiled_torque_scales_are_the_numpy_ones(gantry):
+    """Claim: the full check's compiled scales (torque, skid and contact at both ends of
+    the gantry's transition; the wheel speeds of the scaled torque, −1 where only the
+    brake keeps them) equal the NumPy model functions' (feasible_torque_scale, the
+    wheel-speed bound) to COMPILED_TOL, over 3000 random states and requests from slack
+    to far beyond every limit, centre accelerations on the contact limit included. Where
+    ``s`` is rounding's (a contact margin of 1e-12 N over its rate), whether ``s τ``
+    still turns a wheel beyond its limit back (``s_w = 1``) or not (the brake) is
+    rounding's too; either command is within the limits, and ``s_w`` is not compared."""
+    cfg = Config().replace("gantry.enabled", gantry)
+    safety = SafetyCheck(cfg)
+    rng = np.random.default_rng(7)
+    seen = {"scaled": 0, "wheel": 0, "brake": 0, "contact": 0}
+    for i in range(3000):
+        state = _random_state(rng)
+        tau = rng.normal(scale=rng.choice([10.0, 60.0, 250.0]), size=3)
+        a = rng.normal(scale=rng.choice([0.3, 3.0, 8.0]), size=3) if gantry else np.zeros(3)
+        if gantry and i % 3 == 0:  # on the contact limit, as the gantry's check leaves it
+            a = safety._contact_limited(a)[0]
+            seen["contact"] += bool(safety._contact_limited(2 * a)[1])
+        if i % 3 == 1:  # a wheel near its speed limit (ω = K R Ω_B)
+            w = rng.uniform(-0.3, 0.3, 3) * safety.wheel_speed_limit
+            w[i % 2] = rng.choice([-1, 1]) * rng.uniform(0.99, 1.0) * safety.wheel_speed_limit
+            R = quat_to_rotation(state.q)
+            state = dataclasses.replace(state, omega_B=R.T @ np.linalg.solve(safety._K_exact, w))
+        s, sw = (float(x[0]) for x in safety._scales(state.q, state.omega_B, state.a_G, tau, a))
+        s_ref = safety._torque_scale(tau, a, state.a_G)
+        sw_ref = safety._wheel_speed_scale(state.q, state.omega_B, s_ref * tau)
+        assert s == pytest.approx(s_ref, rel=COMPILED_TOL, abs=COMPILED_TOL)
+        if s_ref > ROUNDING_SCALE:  # (else the wheel speeds' test of s τ ≈ 0 is rounding's)
+            assert sw == pytest.approx(sw_ref, rel=COMPILED_TOL, abs=COMPILED_TOL)
+        seen["scaled"] += s < 1 - LIMIT_CHECK_TOL
+        seen["wheel"] += 0 <= sw < 1 - LIMIT_CHECK_TOL
+        seen["brake"] += sw < 0
+    assert min(seen["scaled"], seen["brake"]) > 300 and seen["wheel"] > 30, seen
+    assert seen["contact"] > 300 or not gantry, seen
+
+
+def test_the_compiled_gantry_check_is_the_numpy_one():
+    """Claim: the full check's gantry command (compiled clip and contact limit, the
+    recoverability branches in NumPy) is the all-NumPy check's to COMPILED_TOL with the
+    same reason, over 3000 random states and requests: slack, clipped, contact-limited,
+    unrecoverable and contact-limited toward the brake."""
+    safety = SafetyCheck(Config())
+    rng = np.random.default_rng(8)
+    reasons = {}
+    for _ in range(3000):
+        state = _random_state(rng, scale=rng.choice([0.3, 1.0]))
+        accel = rng.normal(scale=rng.choice([0.3, 3.0, 8.0]), size=3)
+        got, why = safety._check_gantry(state, accel)
+        ref, why_ref = safety._check_gantry_numpy(state, accel)
+        np.testing.assert_allclose(got, ref, rtol=COMPILED_TOL, atol=COMPILED_TOL)
+        assert why == why_ref
+        reasons[why] = reasons.get(why, 0) + 1
+    expected = ("", "gantry limits", "gantry contact", "gantry recoverability",
+                "gantry recoverability and contact")  # fmt: skip
+    assert all(reasons.get(r, 0) >= 20 for r in expected), reasons
+
+
+def test_a_wheel_left_on_the_contact_limit_by_rounding_keeps_its_torque(monkeypatch):
+    """Claim (a finding of #25): the gantry's contact scaling leaves its limiting wheel at
+    N_min to rounding, at times an ulp (2e-13 N) below it; a torque that loads that wheel
+    is then within every limit and must not be zeroed. The full check keeps it (scale 1);
+    without the rounding tolerance, ``N < N_min`` zeroes it, as it did in 23 of the 93
+    full checks of the synthetic roll."""
+    from atlas_mpc.platform import contact
+
+    safety = SafetyCheck(Config())
+    n_min = safety.params.normal_force_min
+    rng = np.random.default_rng(3)
+    G_tau = safety._force_map[1]
+    for _ in range(10_000):  # a request whose contact-limited acceleration is an ulp under
+        a, scaled = safety._contact_limited(rng.normal(scale=8.0, size=3) * [1, 1, 0.2])
+        N = safety._N0 + safety._G_acc @ a
+        if scaled and N.min() < n_min:
+            break
+    else:
+        pytest.fail("no contact-limited acceleration below N_min by rounding")
+    assert N.min() > n_min - 1e-11  # rounding, not a broken limit
+    wheel = int(np.argmin(N))
+    tau = rng.normal(scale=10.0, size=3)  # small torques that load that wheel
+    while (G_tau @ tau)[wheel] < 1.0:
+        tau = rng.normal(scale=10.0, size=3)
+    state = PlatformState(a_G=a)  # the centre already at that acceleration
+    safe = safety.check(state, tau, a)
+    np.testing.assert_array_equal(safe.tau, tau)
+    assert safe.reason == "gantry contact" or safe.reason == ""
+    monkeypatch.setattr(contact, "NORMAL_FORCE_ROUNDING", 0.0)
+    assert safety._torque_scale(tau, a, a) == 0.0  # the old rule zeroes it

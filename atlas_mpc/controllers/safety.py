@@ -42,15 +42,18 @@ command unclipped) as a relative margin. Two kinds are told apart:
   with room for rounding, and the full check then sends the request as it is.
 
 Where both hold the request is sent as it is: the same command the full check returns,
-bit for bit. Where only the gantry's acceleration and velocity limits are not slack
-(the MPC plans onto them too), the full check's first step, the clip, is run as it is
-and the margins are taken again at the clipped command: where the recoverability, the
-torque-free limits and the bound on the loss pass there, the clipped command is the
-full check's. Anything else, a non-finite number included, goes through the full
-check.
+bit for bit. Anything else, a non-finite number included, goes through the full check.
 The second kind matters because the MPC plans its commands onto the limits it meets
 (a skid limit ridden through a roll): those requests sit on a limit to the QP's
 tolerance, and would otherwise all take the full check.
+
+The full check runs in two compiled functions as well: the gantry's clip and contact
+limit (:meth:`SafetyCheck._gantry_function`; the recoverability branches, which search
+the nearest recoverable acceleration, in NumPy) and the torque and wheel-speed scales
+(:meth:`SafetyCheck._scale_function`), each written with the same model functions and
+operations as its NumPy counterpart (:meth:`SafetyCheck._check_gantry_numpy`,
+:meth:`SafetyCheck._torque_scale`, :meth:`SafetyCheck._wheel_speed_scale`), which the
+tests hold it to.
 
 The brake asks for the body-frame deceleration ``Λ_B = −Ω_B / T_brake`` (the gyroscopic
 moment included, so that every body rate decays together) and is scaled into the same
@@ -79,6 +82,7 @@ from atlas_mpc.platform import AtlasPlatform
 from atlas_mpc.platform.contact import (
     contact_scale,
     feasible_torque_scale,
+    feasible_torque_scale_expr,
     normal_force_map,
     normal_forces,
     worst_case_params,
@@ -186,7 +190,11 @@ class SafetyCheck:
             self.stroke = brake_stroke(k * self.gantry.stroke_G, self.a_brake, self.dt)
             N0, _, G_acc = normal_force_map(self.params, self.model.geometry)
             self._N0, self._G_acc = N0, G_acc
-        self._margins = BufferedFunction(self._margin_function(config.solver.compile))
+        compile_ = config.solver.compile
+        self._margins = BufferedFunction(self._margin_function(compile_))
+        self._scales = BufferedFunction(self._scale_function(compile_))
+        if self.gantry is not None:
+            self._gantry_checks = BufferedFunction(self._gantry_function(compile_))
 
     def _margin_function(self, compile_: bool) -> ca.Function:
         """Every limit's relative margin at a request left as it is (module docstring):
@@ -228,6 +236,62 @@ class SafetyCheck:
                          ["clip", "recoverable", "torque_free", "loss"])  # fmt: skip
         return codegen.compiled(fn) if compile_ else fn
 
+    def _scale_function(self, compile_: bool) -> ca.Function:
+        """The full check's torque scales in one compiled function:
+        ``(q, Ω_B, a_G, τ, a_cmd) ↦ (s, s_w)``, ``s`` the torque, skid and contact scale
+        at both ends of the gantry's transition (:meth:`_torque_scale`, with
+        :func:`~atlas_mpc.platform.contact.feasible_torque_scale_expr`) and ``s_w`` the
+        wheel-speed scale of ``s τ`` (:meth:`_wheel_speed_scale`, −1 where not even
+        ``s_w = 0`` keeps the wheels within their limit)."""
+        q, om, a_now, tau, a = (ca.SX.sym(n, k) for n, k in (
+            ("q", 4), ("omega_B", 3), ("a_G", 3), ("tau", 3), ("a_cmd", 3)))  # fmt: skip
+        N0, G_acc = ca.DM(self._force_map[0]), ca.DM(self._force_map[2])
+        ends = [a] if self.gantry is None else [a, a_now]
+        s = ca.mmin(ca.vertcat(*[
+            feasible_torque_scale_expr(self.params, self._force_map[1], tau,
+                                       N0 + ca.mtimes(G_acc, end), self.margin)
+            for end in ends]))  # fmt: skip
+        w_free, w_tau = self._wheel_speeds_ahead(q, om, s * tau)
+        W = self.wheel_speed_limit
+        over = ca.fabs(w_free) > W * (1 + LIMIT_CHECK_TOL)
+        # beyond the limit without torque: acceptable only where the torque brings the
+        # wheel back toward it (else the brake, -1)
+        away = ca.mmax(ca.logic_and(over, w_free * w_tau >= 0))
+        down = ca.if_else(w_tau < 0, (-W - w_free) / w_tau, ca.inf)
+        bound = ca.if_else(over, ca.inf, ca.if_else(w_tau > 0, (W - w_free) / w_tau, down))
+        sw = ca.if_else(away > 0, -1.0, ca.fmax(0.0, ca.fmin(1.0, ca.mmin(bound))))
+        fn = ca.Function("atlas_mpc_safety_scales", [q, om, a_now, tau, a], [s, sw],
+                         ["q", "omega_B", "a_G", "tau", "a_cmd"], ["s", "s_w"])  # fmt: skip
+        return codegen.compiled(fn) if compile_ else fn
+
+    def _gantry_function(self, compile_: bool) -> ca.Function:
+        """The gantry part of the full check where recoverability does not limit it, in
+        one compiled function: ``(p_G, v_G, a_G, a_req) ↦ (a, flags)``, ``a`` the request
+        clipped (:meth:`_clip`) and contact-limited (:meth:`_contact_limited`), and
+        ``flags = (clipped unrecoverable, contact-limited, contact-limited unrecoverable,
+        moved)``: where the first or the second and third are set, the recoverability
+        branches of :meth:`_check_gantry_numpy` decide."""
+        p, v, a_now, a_req = (ca.SX.sym(n, 3) for n in ("p_G", "v_G", "a_G", "a_req"))
+        amax, vmax, dt = ca.DM(self.acceleration_max), ca.DM(self.velocity_max), self.dt
+        a = ca.fmin(ca.fmax(a_req, -amax), amax)
+        z, w = lag_augmented(p, v, a_now, self.gantry.lag_time_constant)
+        a = ca.fmin(ca.fmax(a, (-vmax - w) / dt), (vmax - w) / dt)
+
+        def unrecoverable(acc):
+            p1, v1 = double_integrator_step(z, w, acc, dt)
+            return ca.mmax(recoverability(p1, v1, self.stroke, self.a_brake)) > RECOVERABILITY_TOL
+
+        dN = ca.mtimes(ca.DM(self._G_acc), a)
+        N0, n_min = ca.DM(self._N0), self.params.normal_force_min
+        sc = ca.mmin(ca.if_else(dN < 0, (N0 - n_min) / -dN, ca.inf))
+        scaled = sc < 1.0
+        a_s = ca.if_else(scaled, ca.fmax(0.0, sc) * a, a)
+        moved = ca.mmax(ca.fabs(a_s - a_req) > 1e-12 + LIMIT_CHECK_TOL * ca.fabs(a_req))
+        flags = ca.vertcat(unrecoverable(a), scaled, unrecoverable(a_s), moved)
+        fn = ca.Function("atlas_mpc_safety_gantry", [p, v, a_now, a_req], [a_s, flags],
+                         ["p_G", "v_G", "a_G", "a_req"], ["a_G_cmd", "flags"])  # fmt: skip
+        return codegen.compiled(fn) if compile_ else fn
+
     def _gantry_margins(self, p, v, a_now, a) -> tuple[list, list]:
         """The gantry's margins at ``a`` unclipped: (acceleration and velocity one period
         ahead, recoverability of the next state) (:meth:`_check_gantry`)."""
@@ -249,44 +313,22 @@ class SafetyCheck:
         a = np.zeros(3) if no_accel else np.asarray(accel_G, dtype=float).ravel()
         if tau.shape != (3,) or a.shape != (3,):
             return None
-        clip, rec, torque = self._passes(state, tau, a)
-        return SafeCommand(tau=tau, accel_G=a, limited=False) if clip and rec and torque else None
+        if not self._passes(state, tau, a):
+            return None
+        return SafeCommand(tau=tau, accel_G=a, limited=False)
 
-    def _passes(self, state: PlatformState, tau: np.ndarray, a: np.ndarray) -> tuple[bool, ...]:
-        """Which checks leave the request ``(tau, a)`` as it is (module docstring): the
-        gantry's clips, its recoverability and contact (with the torque-free limits),
-        the torque scale (the second kind of margins). False where any is in doubt, a
-        NaN or a state of the wrong shape included."""
+    def _passes(self, state: PlatformState, tau: np.ndarray, a: np.ndarray) -> bool:
+        """Whether the full check leaves the request ``(tau, a)`` as it is (module
+        docstring): every margin of the first kind above :data:`FAST_PATH_SLACK` and the
+        bound on the torque scale's loss within :data:`FAST_PATH_LOSS`. False where any
+        is in doubt, a NaN or a state of the wrong shape included."""
         try:
-            clip, rec, free, loss = self._margins(
-                state.q, state.omega_B, state.p_G, state.v_G, state.a_G, tau, a
-            )
+            margins = self._margins(state.q, state.omega_B, state.p_G, state.v_G, state.a_G, tau, a)
         except ValueError:  # a state of the wrong shape: the full check says what it is
-            return False, False, False
-        free_ok = bool(free.min() >= FAST_PATH_SLACK)
-        return (bool(clip.min() >= FAST_PATH_SLACK),
-                free_ok and bool(rec.min() >= FAST_PATH_SLACK),
-                free_ok and bool(loss[0] <= FAST_PATH_LOSS))  # fmt: skip
-
-    def _torque_unscaled(self, state: PlatformState, tau: np.ndarray, a: np.ndarray) -> bool:
-        """The torque part of the full check would leave ``tau`` as it is with the
-        (checked) gantry command ``a``."""
-        return self._passes(state, tau, a)[2]
-
-    def _clipped_only(self, state: PlatformState, tau: np.ndarray, accel_G) -> SafeCommand | None:
-        """The full check's command where its gantry part only clips the request to the
-        acceleration and velocity limits (the MPC plans onto them) and everything after
-        the clips passes as it is (module docstring); None where the full check must
-        decide."""
-        a = np.asarray(accel_G, dtype=float).ravel()
-        if self.gantry is None or a.shape != (3,) or not np.all(np.isfinite(a)):
-            return None
-        clipped = self._clip(state, a)[0]
-        _, rec, torque = self._passes(state, tau, clipped)
-        if not (rec and torque):
-            return None
-        reason = _gantry_reason(clipped, a)
-        return SafeCommand(tau=tau, accel_G=clipped, limited=bool(reason), reason=reason)
+            return False
+        clip, rec, free, loss = margins
+        slack = min(clip.min(), rec.min(), free.min())
+        return bool(slack >= FAST_PATH_SLACK and loss[0] <= FAST_PATH_LOSS)
 
     def _wheel_speeds_ahead(self, q, omega_B, tau):
         """``ω(t + dt) ≈ a + b`` (module docstring, item 3) split into the torque-free part
@@ -319,12 +361,23 @@ class SafetyCheck:
         return max(0.0, s)
 
     def _check_gantry(self, state: PlatformState, accel: np.ndarray) -> tuple[np.ndarray, str]:
-        """The gantry command after its checks (module docstring) and why it changed."""
+        """The gantry command after its checks (module docstring) and why it changed: the
+        compiled clip and contact limit (:meth:`_gantry_function`), and
+        :meth:`_check_gantry_numpy` where recoverability limits the command."""
         if self.gantry is None:
             return np.zeros(3), ""
         a = np.asarray(accel, dtype=float).ravel()
         if a.shape != (3,) or not np.all(np.isfinite(a)):
             return self._gantry_brake(state), "gantry brake"
+        a_out, flags = self._gantry_checks(state.p_G, state.v_G, state.a_G, a)
+        unrecoverable, scaled, scaled_unrecoverable, moved = flags.tolist()
+        if unrecoverable or (scaled and scaled_unrecoverable) or not np.all(np.isfinite(a_out)):
+            return self._check_gantry_numpy(state, a)
+        reason = "gantry contact" if scaled else "gantry limits" if moved else ""
+        return a_out.copy(), reason
+
+    def _check_gantry_numpy(self, state: PlatformState, a: np.ndarray) -> tuple[np.ndarray, str]:
+        """:meth:`_check_gantry` for a finite request ``a``, every branch in NumPy."""
         reason = ""
         a_req = a.copy()
         a, z, v = self._clip(state, a)
@@ -487,30 +540,21 @@ class SafetyCheck:
     ) -> SafeCommand:
         """The command to send for the request ``(tau, accel_G)`` at the measured state."""
         fast = self._unchanged(state, tau, accel_G)
-        return fast if fast is not None else self._checked(state, tau, accel_G, bound=True)
+        return fast if fast is not None else self.full_check(state, tau, accel_G)
 
     def full_check(
         self, state: PlatformState, tau: np.ndarray, accel_G: np.ndarray | None = None
     ) -> SafeCommand:
         """:meth:`check` without its fast path: every step of the module docstring."""
-        return self._checked(state, tau, accel_G, bound=False)
-
-    def _checked(self, state: PlatformState, tau, accel_G, bound: bool) -> SafeCommand:
-        """The full check; with ``bound``, the torque scales are computed only where
-        the compiled bound on their loss does not show that they leave ``tau`` as it
-        is (module docstring)."""
         q, omega_B = state.q, state.omega_B
         tau = np.asarray(tau, dtype=float).ravel()
         if tau.shape != (3,) or not np.all(np.isfinite(tau)):
             return self._brake(state, "non-finite command")
         accel = np.zeros(3) if accel_G is None else accel_G
-        if bound and (clipped := self._clipped_only(state, tau, accel)) is not None:
-            return clipped
         a, g_reason = self._check_gantry(state, accel)
-        if bound and self._torque_unscaled(state, tau, a):
-            return SafeCommand(tau=tau, accel_G=a, limited=bool(g_reason), reason=g_reason)
-        s = self._torque_scale(tau, a, state.a_G)
-        sw = self._wheel_speed_scale(q, omega_B, s * tau)
+        s, sw = (float(x[0]) for x in self._scales(q, omega_B, state.a_G, tau, a))
+        if not (math.isfinite(s) and math.isfinite(sw)):
+            return self._brake(state, "non-finite state")
         if sw < 0:
             return self._brake(state, "wheel speed")
         s_total = s * sw

@@ -19,11 +19,19 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import casadi as ca
 import numpy as np
 
 from atlas_mpc import _backend as B
 from atlas_mpc.config import GRAVITY, PlatformParams
 from atlas_mpc.platform.kinematics import WheelGeometry
+
+#: How far [N] a centre acceleration's normal force may lie below ``N_min`` and still
+#: count as on the limit in :func:`feasible_torque_scale`: the gantry's contact scaling
+#: leaves its limiting wheel at ``N_min`` to rounding (a few 1e-13 N at 200 N), and a
+#: torque that loads that wheel must not be zeroed for an ulp. Far below the plant's
+#: violation tolerance (``N_min · 1e-6``).
+NORMAL_FORCE_ROUNDING = 1e-9
 
 
 def traction_forces(wheel_radius: float, tau: Any) -> Any:
@@ -113,14 +121,15 @@ def feasible_torque_scale(
     ``|τ_i| ≤ μ r_z N_i(τ, a_c)``; and contact ``N_i(τ, a_c) ≥ N_min``. All are affine
     in ``s`` (``N(sτ) = N0 + G_a a_c + s G τ``). With the centre still, ``s = 0`` is
     feasible by construction of :class:`~atlas_mpc.config.PlatformParams`; with a
-    centre acceleration that alone breaks the contact limit, 0 is returned.
+    centre acceleration that alone breaks the contact limit (by more than
+    :data:`NORMAL_FORCE_ROUNDING`), 0 is returned.
     ``force_map`` is :func:`normal_force_map` of ``(p, g)`` when the caller has it.
     """
     tau = np.asarray(tau, dtype=float)
     N0, G_tau, G_acc = normal_force_map(p, g) if force_map is None else force_map
     if accel_centre_G is not None:
         N0 = N0 + G_acc @ np.asarray(accel_centre_G, dtype=float)
-        if np.any(N0 < p.normal_force_min):
+        if np.any(N0 < p.normal_force_min - NORMAL_FORCE_ROUNDING):
             return 0.0
     dN = G_tau @ tau
     k = 1.0 - margin
@@ -156,3 +165,25 @@ def worst_case_params(
         friction_coefficient=p.friction_coefficient * (1.0 - friction_uncertainty),
         mass=p.mass * (1.0 - mass_uncertainty),
     )
+
+
+def feasible_torque_scale_expr(
+    p: PlatformParams, G_tau: np.ndarray, tau: ca.SX, N_centre: ca.SX, margin: float
+) -> ca.SX:
+    """:func:`feasible_torque_scale` as a CasADi expression, for compiled checks: the
+    same limits, written with the same operations in the same order, of the torques
+    ``tau`` and the normal forces ``N_centre = N0 + G_acc a_c`` of the centre
+    acceleration alone [N] (``G_tau`` from :func:`normal_force_map`)."""
+    k = 1.0 - margin
+    kmu_r = k * (p.friction_coefficient * p.wheel_radius)
+    dN = ca.mtimes(ca.DM(G_tau), tau)
+    a = ca.fabs(tau)
+    coef = a - kmu_r * dN  # s coef ≤ k μ r N0_i
+    bounds = [
+        ca.if_else(dN < 0, (N_centre - p.normal_force_min) / -dN, ca.inf),  # contact
+        ca.if_else(a > 0, (k * p.torque_max) / a, ca.inf),  # motor
+        ca.if_else(coef > 0, kmu_r * N_centre / coef, ca.inf),  # skid
+    ]
+    s = ca.fmax(0.0, ca.fmin(1.0, ca.mmin(ca.vertcat(*bounds))))
+    broken = ca.mmin(N_centre - (p.normal_force_min - NORMAL_FORCE_ROUNDING)) < 0
+    return ca.if_else(broken, 0.0, s)
