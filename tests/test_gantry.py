@@ -252,25 +252,33 @@ def test_safety_limits_a_command_to_the_nearest_recoverable_one():
     assert "gantry recoverability" in safe.reason
 
 
-def test_the_predicted_recoverable_end_is_the_grid_searchs_bit_for_bit(monkeypatch):
-    """Claim: the nearest recoverable acceleration found from the closed-form end
-    (checked cell by cell) is the grid search's result exactly, for random states and
-    requests moving outward and inward on every axis; the prediction holds in almost
-    every case (the search runs where it does not)."""
+def test_the_nearest_recoverable_acceleration_is_the_grid_searchs_bit_for_bit(monkeypatch):
+    """Claim: the nearest recoverable acceleration found from the closed-form end (its
+    cells checked at the last one's ends, else the first recoverable float searched
+    next to it) is the grid search's result exactly: for 1000 random states and
+    requests moving outward and inward on every axis, and for requests from 1 ulp to
+    1e6 ulps and 1e-8 to 1e-3 m/s² from the brake (the lane change's: cells narrower
+    than the closed form's error, where the float search decides). The grid search
+    itself runs in fewer than 1 in 200 cases."""
     from atlas_mpc.platform.gantry import brake_command
 
     safety = SafetyCheck(Config())
     rng = np.random.default_rng(25)
-    searched = []
-    grid_search = safety._grid_search
+    searched, floats = [], []
+    grid_search, first_recoverable = safety._grid_search, safety._first_recoverable
     monkeypatch.setattr(safety, "_grid_search",
                         lambda *a: searched.append(a) or grid_search(*a))  # fmt: skip
+    monkeypatch.setattr(safety, "_first_recoverable",
+                        lambda *a: floats.append(a) or first_recoverable(*a))  # fmt: skip
     cases = 0
     amax = safety.acceleration_max
-    while cases < 400:
+    while cases < 1000:
         z = rng.uniform(-1, 1, 3) * safety.stroke
         v = rng.uniform(-1, 1, 3) * safety.velocity_max
         a = rng.uniform(-1, 1, 3) * amax
+        if cases % 2:  # moving outward on the boundary, where the brake is the limit
+            v = np.sign(v) * np.sqrt(2 * safety.a_brake * (safety.stroke - np.sign(v) * z))
+            v *= 1 - rng.uniform(0, 1e-3, 3)
         brake = brake_command(z, v, safety.dt, safety.a_brake)
         bad = safety._unrecoverable(z, v, a)
         for i in np.flatnonzero(bad & ~safety._unrecoverable(z, v, brake)).tolist():
@@ -278,8 +286,17 @@ def test_the_predicted_recoverable_end_is_the_grid_searchs_bit_for_bit(monkeypat
             # (the reference is the unpatched search: it is not counted as a fallback)
             assert got == grid_search(z, v, i, float(a[i]), float(brake[i]))
             cases += 1
-    assert len(searched) <= cases // 50, f"{len(searched)} of {cases} searched whole"
-    # a request a few ulps from the brake: cells of one number are left to the search
+            # the same state with the request just beyond the brake's side of the end
+            for gap in (1e-8, 1e-6, 1e-3):
+                near = a.copy()
+                near[i] = brake[i] + np.sign(a[i] - brake[i]) * gap
+                if safety._unrecoverable(z, v, near)[i]:
+                    got = safety._nearest_recoverable(z, v, near, brake, i)
+                    assert got == grid_search(z, v, i, float(near[i]), float(brake[i]))
+                    cases += 1
+    assert len(searched) <= cases // 200, f"{len(searched)} of {cases} searched whole"
+    assert len(floats) > 10  # the float search was exercised
+    # a request a few ulps from the brake
     z, v = np.array([-0.13038779, 0.75249024, 0.09590114]), np.array([-0.336, 0.986, 0.130])
     brake = brake_command(z, v, safety.dt, safety.a_brake)
     for ulps in (1, 2, 5, 1000, 10**6):

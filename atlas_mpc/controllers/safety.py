@@ -108,6 +108,12 @@ RECOVERABILITY_TOL = 1e-9
 #: 1024⁻⁴ ≈ 1e-12 of its length, below 1e-11 m/s² for the default limits.
 RECOVERABILITY_GRID = 1024
 RECOVERABILITY_REFINEMENTS = 4
+#: The first recoverable float is looked for among this many floats each side of the
+#: closed-form end of the recoverable interval: its error, from the cancellation in
+#: ``(v⁺ − v)/T``, is 50 floats at the median and at most 11 400 in 400 random cases.
+FIRST_RECOVERABLE_FLOATS = 2**15
+#: Points per round of that search (two rounds narrow 2¹⁶ floats to two neighbours).
+FIRST_RECOVERABLE_SECTIONS = 256
 #: Least relative margin of every limit with which a request passes without the full
 #: check: far above rounding (1e-15), so the full check would find every limit slack.
 FAST_PATH_SLACK = 1e-9
@@ -432,39 +438,52 @@ class SafetyCheck:
         ``v⁺`` grow with it, docs/design.md §8, and so do their rounded values), so the
         recoverable accelerations are an interval. Its end nearest the request is
         searched on a grid between the two, narrowed to the grid cell where
-        recoverability starts, a few times over (:meth:`_grid_search`). The cells are
-        predicted from the interval's end in closed form (:meth:`_recoverable_end`) and
-        checked, all at once, with the shared model functions: where every predicted
-        cell is the one the search would narrow to (its first point recoverable, the
-        one before not), the result is the search's, bit for bit; else the search runs.
+        recoverability starts, a few times over (:meth:`_grid_search`). Every grid point
+        is a float, so the search is decided by the first recoverable float ``x*`` on the
+        way from the request to the brake: a point is recoverable where it lies on the
+        brake's side of ``x*``, and the cells follow in float arithmetic
+        (:func:`_search_from`). The cells of the closed-form end (:meth:`_recoverable_end`)
+        are taken where the last one's ends are checked (not recoverable, recoverable):
+        every cell before holds it, so each is the search's. Else ``x*`` itself is found
+        among the floats next to the closed-form end (:meth:`_first_recoverable`), and
+        where it is not among them, the search runs. The result is the search's, bit for
+        bit.
         """
         bad, good = float(a[i]), float(brake[i])
-        cells = self._predicted_cells(z, v, i, bad, good)
-        ok = self._recoverable_on_axis(z, v, i, np.array([good, *cells]))
-        if not ok[0]:
-            return good
-        if cells and all(ok[2::2].tolist()) and not any(ok[1::2].tolist()):
-            return cells[-1]
-        return self._grid_search(z, v, i, bad, good)
-
-    def _predicted_cells(self, z, v, i: int, bad: float, good: float) -> list[float]:
-        """The ends ``(bad, good)`` of the cell each refinement of :meth:`_grid_search`
-        would narrow to, one after the other, where the recoverable interval ends at
-        the closed form's :meth:`_recoverable_end`; none where it is not finite or a
-        cell shrinks to one number (the search decides those)."""
         end = self._recoverable_end(z, v, i, upper=bad > good)
-        if not (math.isfinite(end) and math.isfinite(bad) and bad != good):
-            return []
-        cells = []
-        for _ in range(RECOVERABILITY_REFINEMENTS):
-            step = (good - bad) / RECOVERABILITY_GRID  # the points of _grid(bad, good)
-            if step == 0.0 or not math.isfinite(step):  # a cell of one number: searched
-                return []
-            first = min(max(math.ceil((end - bad) / step), 1), RECOVERABILITY_GRID)
-            bad, good = (first - 1) * step + bad, (
-                first * step + bad if first < RECOVERABILITY_GRID else good)  # fmt: skip
-            cells += [bad, good]
-        return cells
+        guess = _search_from(bad, good, end) if math.isfinite(end) and bad != good else ()
+        ok = self._recoverable_on_axis(z, v, i, np.array([bad, good, *guess])).tolist()
+        if not ok[1]:
+            return good
+        if ok[0]:  # recoverable already (to rounding): the search's cells run from bad
+            return _search_from(bad, good, bad)[1]
+        if guess and ok[2:] == [False, True]:
+            return guess[1]
+        x = self._first_recoverable(z, v, i, bad, good, end) if guess else None
+        return self._grid_search(z, v, i, bad, good) if x is None else _search_from(bad, good, x)[1]
+
+    def _first_recoverable(self, z, v, i: int, bad: float, good: float, end: float):
+        """The first recoverable float from ``bad`` (not recoverable) toward ``good``
+        (recoverable), searched among the floats within :data:`FIRST_RECOVERABLE_FLOATS`
+        of the closed-form end ``end`` by sections of :data:`FIRST_RECOVERABLE_SECTIONS`
+        on the integers that order the floats, down to two neighbours: the one on
+        ``good``'s side recoverable, the other not. None where it is not within that
+        range."""
+        up = good > bad
+        lo, hi = _float_order(bad if up else good), _float_order(good if up else bad)
+        centre = _float_order(min(max(end, min(bad, good)), max(bad, good)))
+        span = FIRST_RECOVERABLE_FLOATS
+        lo, hi = max(lo, centre - span), min(hi, centre + span)
+        while hi - lo > 1:
+            n = min(FIRST_RECOVERABLE_SECTIONS, hi - lo)  # (integers: |orders| ≫ 2⁵³)
+            orders = lo + (np.arange(n + 1, dtype=np.int64) * (hi - lo)) // n
+            ok = self._recoverable_on_axis(z, v, i, _from_order(orders))
+            # recoverable toward good: F…F T…T going up, T…T F…F going down
+            if ok[0] == up or ok[-1] != up:
+                return None  # the end of the interval is outside [lo, hi]
+            t = int(np.argmax(ok != ok[0]))  # the first point past the change
+            lo, hi = int(orders[t - 1]), int(orders[t])
+        return float(_from_order(np.array([hi if up else lo]))[0]) if hi - lo == 1 else None
 
     def _recoverable_on_axis(self, z, v, i: int, acc: np.ndarray) -> np.ndarray:
         """Whether axis ``i``'s state one period on is recoverable under each
@@ -607,6 +626,41 @@ def _grid(bad: float, good: float) -> np.ndarray:
     grid = np.arange(RECOVERABILITY_GRID + 1) * ((good - bad) / RECOVERABILITY_GRID) + bad
     grid[-1] = good
     return grid
+
+
+def _float_order(x: float) -> int:
+    """The integer that orders float64 ``x`` among all floats (its bit pattern for
+    ``x ≥ 0``, the negated magnitude's for ``x < 0``): consecutive floats, consecutive
+    integers."""
+    bits = int(np.float64(x).view(np.int64))
+    return bits if bits >= 0 else -(bits & 0x7FFF_FFFF_FFFF_FFFF)
+
+
+def _from_order(orders: np.ndarray) -> np.ndarray:
+    """The floats of :func:`_float_order`'s integers ``orders`` (int64)."""
+    sign = np.int64(-0x8000_0000_0000_0000)
+    return np.where(orders >= 0, orders, (-orders) | sign).view(np.float64)
+
+
+def _search_from(bad: float, good: float, first: float) -> tuple[float, float]:
+    """The last cell ``(bad, good)`` of :meth:`SafetyCheck._grid_search` from ``bad`` to
+    ``good`` where the recoverable grid points are those on ``good``'s side of
+    ``first`` (inclusive): each refinement's first recoverable point found by bisection
+    on the grid's index (its points ``j Δ + bad``, :func:`_grid`, move with ``j`` toward
+    ``good``)."""
+    up = good > bad
+    for _ in range(RECOVERABILITY_REFINEMENTS):
+        step = (good - bad) / RECOVERABILITY_GRID
+        lo, hi = 0, RECOVERABILITY_GRID  # point lo is not recoverable, point hi is
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            point = mid * step + bad
+            if (point >= first) if up else (point <= first):
+                hi = mid
+            else:
+                lo = mid
+        bad, good = lo * step + bad, (hi * step + bad if hi < RECOVERABILITY_GRID else good)
+    return bad, good
 
 
 def _gantry_reason(a: np.ndarray, a_req: np.ndarray) -> str:
