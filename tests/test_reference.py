@@ -155,7 +155,11 @@ def test_a_source_passed_in_is_the_one_used():
 def test_every_bundled_profile_keeps_its_pinned_E():
     """Every bundled profile's first 4 s, for the MPC (oracle, hold, decay), the LQR and
     the washout, at 20 Hz: E equal to the values pinned before the reference-stream
-    redesign (tests/data/e_pins.json, written by benchmarks/pin_e.py) to 1e-9."""
+    redesign (tests/data/e_pins.json, written by benchmarks/pin_e.py) to 1e-9. Four MPC
+    pins (car_acceleration decay, the lane change's hold, the slalom's hold and decay)
+    were re-pinned with #25's fix of a wheel left an ulp below N_min by the gantry's
+    contact scaling (its torque was zeroed): each 0.46–0.92 % lower, 0 violations, and
+    the old values exactly with the fix's tolerance set to 0."""
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
     from pin_e import pin_table
 
