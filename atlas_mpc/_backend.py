@@ -102,6 +102,16 @@ def fabs(x: Any) -> Any:
     return ca.fabs(x) if is_symbolic(x) else np.abs(x)
 
 
+def fmin(x: Any, y: Any) -> Any:
+    """Elementwise minimum (NumPy or CasADi)."""
+    return ca.fmin(x, y) if is_symbolic(x, y) else np.minimum(x, y)
+
+
+def fmax(x: Any, y: Any) -> Any:
+    """Elementwise maximum (NumPy or CasADi)."""
+    return ca.fmax(x, y) if is_symbolic(x, y) else np.maximum(x, y)
+
+
 def clip(x: Any, lo: float, hi: float) -> Any:
     return ca.fmin(ca.fmax(x, lo), hi) if is_symbolic(x) else np.clip(x, lo, hi)
 

@@ -518,6 +518,25 @@ COMPILED_TOL = 1e-12
 ROUNDING_SCALE = 1e-9
 
 
+def _wheel_speed_scale(safety: SafetyCheck, q, omega_B, tau) -> float:
+    """The reference for the compiled wheel-speed scale, wheel by wheel on Python floats:
+    the largest ``s ∈ [0, 1]`` keeping ``|ω(t + dt)| ≤ limit``; −1 where a wheel beyond
+    the limit without torque is not brought back toward it."""
+    a, b = safety._wheel_speeds_ahead(q, np.asarray(omega_B, float), tau)
+    W = safety.wheel_speed_limit
+    s = 1.0
+    for ai, bi in zip(a.tolist(), b.tolist(), strict=True):
+        if abs(ai) > W * (1 + LIMIT_CHECK_TOL):
+            if ai * bi >= 0:
+                return -1.0
+            continue
+        if bi > 0:
+            s = min(s, (W - ai) / bi)
+        elif bi < 0:
+            s = min(s, (-W - ai) / bi)
+    return max(0.0, s)
+
+
 def _random_state(rng, scale: float = 1.0) -> PlatformState:
     q = rng.normal(size=4)
     return PlatformState(
@@ -557,7 +576,7 @@ def test_the_compiled_torque_scales_are_the_numpy_ones(gantry):
             state = dataclasses.replace(state, omega_B=R.T @ np.linalg.solve(safety._K_exact, w))
         s, sw = (float(x[0]) for x in safety._scales(state.q, state.omega_B, state.a_G, tau, a))
         s_ref = safety._torque_scale(tau, a, state.a_G)
-        sw_ref = safety._wheel_speed_scale(state.q, state.omega_B, s_ref * tau)
+        sw_ref = _wheel_speed_scale(safety, state.q, state.omega_B, s_ref * tau)
         assert s == pytest.approx(s_ref, rel=COMPILED_TOL, abs=COMPILED_TOL)
         if s_ref > ROUNDING_SCALE:  # (else the wheel speeds' test of s τ ≈ 0 is rounding's)
             assert sw == pytest.approx(sw_ref, rel=COMPILED_TOL, abs=COMPILED_TOL)
@@ -566,6 +585,22 @@ def test_the_compiled_torque_scales_are_the_numpy_ones(gantry):
         seen["brake"] += sw < 0
     assert min(seen["scaled"], seen["brake"]) > 300 and seen["wheel"] > 30, seen
     assert seen["contact"] > 300 or not gantry, seen
+
+
+@pytest.mark.parametrize(
+    ("gantry", "field"),
+    [(True, f) for f in ("q", "omega_B", "p_G", "v_G", "a_G")]
+    + [(False, f) for f in ("q", "omega_B")],  # (without the gantry its state is unused)
+)
+def test_a_nan_in_the_state_never_takes_the_fast_path(gantry, field):
+    """Claim: a request at a state with a NaN in any field the check uses (a NaN margin)
+    is left to the full check, whichever margin the NaN reaches."""
+    safety = SafetyCheck(Config().replace("gantry.enabled", gantry))
+    state = PlatformState()
+    value = getattr(state, field).copy()
+    value[1] = np.nan
+    state = dataclasses.replace(state, **{field: value})
+    assert not safety._passes(state, np.array([50.0, -20.0, 10.0]), np.array([0.5, 0.2, 0.0]))
 
 
 def test_the_compiled_gantry_check_is_the_numpy_one():

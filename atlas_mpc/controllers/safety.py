@@ -52,7 +52,7 @@ limit (:meth:`SafetyCheck._gantry_function`; the recoverability branches, which 
 the nearest recoverable acceleration, in NumPy) and the torque and wheel-speed scales
 (:meth:`SafetyCheck._scale_function`), each written with the same model functions and
 operations as its NumPy counterpart (:meth:`SafetyCheck._check_gantry_numpy`,
-:meth:`SafetyCheck._torque_scale`, :meth:`SafetyCheck._wheel_speed_scale`), which the
+:meth:`SafetyCheck._torque_scale`, and the wheel-speed bound of item 3), which the
 tests hold it to.
 
 The brake asks for the body-frame deceleration ``Λ_B = −Ω_B / T_brake`` (the gyroscopic
@@ -81,6 +81,7 @@ from atlas_mpc.controllers.base import ControlStep, PlatformState
 from atlas_mpc.platform import AtlasPlatform
 from atlas_mpc.platform.contact import (
     contact_scale,
+    contact_scale_expr,
     feasible_torque_scale,
     feasible_torque_scale_expr,
     normal_force_map,
@@ -227,7 +228,7 @@ class SafetyCheck:
             exact.append(c)
             scaled += [((N - pp.normal_force_min) / n_ref, c),
                        ((mu_r * N - ca.fabs(tau)) / (mu_r * n_ref), centre / n_ref)]  # fmt: skip
-        # the wheel speeds one period ahead (_wheel_speed_scale) at s = 1
+        # the wheel speeds one period ahead (item 3) at s = 1
         w_free, w_tau = self._wheel_speeds_ahead(q, om, tau)
         W = self.wheel_speed_limit
         free = (W - ca.fabs(w_free)) / W
@@ -247,15 +248,15 @@ class SafetyCheck:
         ``(q, Ω_B, a_G, τ, a_cmd) ↦ (s, s_w)``, ``s`` the torque, skid and contact scale
         at both ends of the gantry's transition (:meth:`_torque_scale`, with
         :func:`~atlas_mpc.platform.contact.feasible_torque_scale_expr`) and ``s_w`` the
-        wheel-speed scale of ``s τ`` (:meth:`_wheel_speed_scale`, −1 where not even
+        wheel-speed scale of ``s τ`` (module docstring, item 3; −1 where not even
         ``s_w = 0`` keeps the wheels within their limit)."""
         q, om, a_now, tau, a = (ca.SX.sym(n, k) for n, k in (
             ("q", 4), ("omega_B", 3), ("a_G", 3), ("tau", 3), ("a_cmd", 3)))  # fmt: skip
-        N0, G_acc = ca.DM(self._force_map[0]), ca.DM(self._force_map[2])
+        pp, geo = self.params, self.model.geometry
         ends = [a] if self.gantry is None else [a, a_now]
         s = ca.mmin(ca.vertcat(*[
-            feasible_torque_scale_expr(self.params, self._force_map[1], tau,
-                                       N0 + ca.mtimes(G_acc, end), self.margin)
+            feasible_torque_scale_expr(pp, self._force_map[1], tau,
+                                       normal_forces(pp, geo, ca.DM.zeros(3), end), self.margin)
             for end in ends]))  # fmt: skip
         w_free, w_tau = self._wheel_speeds_ahead(q, om, s * tau)
         W = self.wheel_speed_limit
@@ -278,18 +279,16 @@ class SafetyCheck:
         moved)``: where the first or the second and third are set, the recoverability
         branches of :meth:`_check_gantry_numpy` decide."""
         p, v, a_now, a_req = (ca.SX.sym(n, 3) for n in ("p_G", "v_G", "a_G", "a_req"))
-        amax, vmax, dt = ca.DM(self.acceleration_max), ca.DM(self.velocity_max), self.dt
-        a = ca.fmin(ca.fmax(a_req, -amax), amax)
+        dt = self.dt
         z, w = lag_augmented(p, v, a_now, self.gantry.lag_time_constant)
-        a = ca.fmin(ca.fmax(a, (-vmax - w) / dt), (vmax - w) / dt)
+        a = self._clipped(a_req, w)
 
         def unrecoverable(acc):
             p1, v1 = double_integrator_step(z, w, acc, dt)
             return ca.mmax(recoverability(p1, v1, self.stroke, self.a_brake)) > RECOVERABILITY_TOL
 
         dN = ca.mtimes(ca.DM(self._G_acc), a)
-        N0, n_min = ca.DM(self._N0), self.params.normal_force_min
-        sc = ca.mmin(ca.if_else(dN < 0, (N0 - n_min) / -dN, ca.inf))
+        sc = contact_scale_expr(ca.DM(self._N0), dN, self.params.normal_force_min)
         scaled = sc < 1.0
         a_s = ca.if_else(scaled, ca.fmax(0.0, sc) * a, a)
         moved = ca.mmax(ca.fabs(a_s - a_req) > 1e-12 + LIMIT_CHECK_TOL * ca.fabs(a_req))
@@ -333,8 +332,10 @@ class SafetyCheck:
         except ValueError:  # a state of the wrong shape: the full check says what it is
             return False
         clip, rec, free, loss = margins
-        slack = min(clip.min(), rec.min(), free.min())
-        return bool(slack >= FAST_PATH_SLACK and loss[0] <= FAST_PATH_LOSS)
+        # (each margin compared on its own: a NaN fails every comparison, where Python's
+        # min() of the three would drop one that is not first)
+        slack = all(m.min() >= FAST_PATH_SLACK for m in (clip, rec, free))
+        return bool(slack and loss[0] <= FAST_PATH_LOSS)
 
     def _wheel_speeds_ahead(self, q, omega_B, tau):
         """``ω(t + dt) ≈ a + b`` (module docstring, item 3) split into the torque-free part
@@ -346,25 +347,6 @@ class SafetyCheck:
         lam0 = -B.mtimes(self._I_B_inv, B.cross(omega_B, B.mtimes(self._I_B, omega_B)))
         dlam = B.mtimes(self._I_B_inv, B.mtimes(R.T, B.mtimes(self._J_inv_T, tau)))
         return B.mtimes(KR, omega_B + self.dt * lam0), self.dt * B.mtimes(KR, dlam)
-
-    def _wheel_speed_scale(self, q: np.ndarray, omega_B: np.ndarray, tau: np.ndarray) -> float:
-        """Largest ``s ∈ [0, 1]`` keeping ``|ω(t + dt)| ≤ limit`` (``-1``: not even s = 0)."""
-        a, b = self._wheel_speeds_ahead(q, np.asarray(omega_B, float), tau)
-        a, b = a.tolist(), b.tolist()
-        W = self.wheel_speed_limit
-        s = 1.0
-        for ai, bi in zip(a, b, strict=True):
-            if abs(ai) > W * (1 + LIMIT_CHECK_TOL):
-                # beyond the limit even without torque: acceptable only if the command
-                # brings this wheel back toward the limit at full scale
-                if ai * bi >= 0:
-                    return -1.0
-                continue
-            if bi > 0:
-                s = min(s, (W - ai) / bi)
-            elif bi < 0:
-                s = min(s, (-W - ai) / bi)
-        return max(0.0, s)
 
     def _check_gantry(self, state: PlatformState, accel: np.ndarray) -> tuple[np.ndarray, str]:
         """The gantry command after its checks (module docstring) and why it changed: the
@@ -414,12 +396,18 @@ class SafetyCheck:
     def _clip(self, state: PlatformState, a: np.ndarray) -> tuple[np.ndarray, ...]:
         """``a`` clipped to the acceleration limit and to the velocity limit one period
         ahead, and the lag-augmented state ``(z, w)`` it was clipped with."""
-        # (np.minimum/np.maximum: np.clip's overhead is larger than the work here)
-        a = np.minimum(np.maximum(a, -self.acceleration_max), self.acceleration_max)
         z, v = self._augmented(state)
-        dt = self.dt
-        a = np.minimum(np.maximum(a, (-self.velocity_max - v) / dt), (self.velocity_max - v) / dt)
-        return a, z, v
+        return self._clipped(a, v), z, v
+
+    def _clipped(self, a, w):
+        """``a`` clipped to the acceleration limit and to the velocity limit one period
+        ahead from the lag-augmented velocity ``w`` (NumPy or CasADi; np.minimum and
+        np.maximum: np.clip's overhead is larger than the work here)."""
+        amax, vmax, dt = self.acceleration_max, self.velocity_max, self.dt
+        if B.is_symbolic(a, w):
+            amax, vmax = ca.DM(amax), ca.DM(vmax)
+        a = B.fmin(B.fmax(a, -amax), amax)
+        return B.fmin(B.fmax(a, (-vmax - w) / dt), (vmax - w) / dt)
 
     def _unrecoverable(self, z: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
         """Axes whose state one period on, under ``a``, is not recoverable."""
@@ -572,8 +560,6 @@ class SafetyCheck:
         accel = np.zeros(3) if accel_G is None else accel_G
         a, g_reason = self._check_gantry(state, accel)
         s, sw = (float(x[0]) for x in self._scales(q, omega_B, state.a_G, tau, a))
-        if not (math.isfinite(s) and math.isfinite(sw)):
-            return self._brake(state, "non-finite state")
         if sw < 0:
             return self._brake(state, "wheel speed")
         s_total = s * sw

@@ -180,10 +180,16 @@ def feasible_torque_scale_expr(
     a = ca.fabs(tau)
     coef = a - kmu_r * dN  # s coef ≤ k μ r N0_i
     bounds = [
-        ca.if_else(dN < 0, (N_centre - p.normal_force_min) / -dN, ca.inf),  # contact
+        contact_scale_expr(N_centre, dN, p.normal_force_min),
         ca.if_else(a > 0, (k * p.torque_max) / a, ca.inf),  # motor
         ca.if_else(coef > 0, kmu_r * N_centre / coef, ca.inf),  # skid
     ]
     s = ca.fmax(0.0, ca.fmin(1.0, ca.mmin(ca.vertcat(*bounds))))
     broken = ca.mmin(N_centre - (p.normal_force_min - NORMAL_FORCE_ROUNDING)) < 0
     return ca.if_else(broken, 0.0, s)
+
+
+def contact_scale_expr(N0: ca.SX, dN: ca.SX, normal_force_min: float) -> ca.SX:
+    """:func:`contact_scale` as a CasADi expression (the same operations): the largest
+    ``s ≥ 0`` with ``N0 + s dN ≥ normal_force_min``, ``inf`` where no wheel is unloaded."""
+    return ca.mmin(ca.if_else(dN < 0, (N0 - normal_force_min) / -dN, ca.inf))
