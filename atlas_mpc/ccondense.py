@@ -36,8 +36,8 @@ _INT, _DOUBLE, _IN_INT, _IN, _OUT = "int", "double", "const int *", "const doubl
 _OUT_INT, _FLAGS, _FN = "int *", "unsigned char *", "void *"
 
 #: The kernel's argument, field by field (name, C type), in the struct's order. The
-#: screened solve's (csrc/screen.c) follow the condensing's: the stage neighbours,
-#: the warm start (the watched rows as NumPy bools, the multipliers), its work arrays,
+#: screened solve's (csrc/screen.c) follow the condensing's: the warm start (the
+#: watched rows as NumPy bools, the multipliers), its work arrays,
 #: what a call reports and the LAPACK/BLAS/DAQP entry points.
 FIELDS: tuple[tuple[str, str], ...] = (
     *((n, _INT) for n in ("N", "nx", "nu", "n_w", "n_S", "n_r", "n_jr", "n_a", "n_path",
@@ -46,7 +46,7 @@ FIELDS: tuple[tuple[str, str], ...] = (
     *((n, _IN_INT) for n in ("ax_ptr", "ax_i", "ax_j", "ax_nz", "bu_ptr", "bu_i", "bu_j",
                              "bu_nz", "x_start", "dyn_rows", "init_rows", "s_ptr", "s_col",
                              "s_src", "t_len", "p_len", "g_rows", "g_mask", "g_k", "h_perm",
-                             "path_rows", "sel", "u_rows", "nbr")),
+                             "path_rows", "sel", "u_rows")),
     *((n, _IN) for n in ("lbg", "lo_const", "hi_const", "jr_nz", "r", "a_nz", "g", "w")),
     *((n, _OUT) for n in ("T", "t", "P", "off", "H", "q", "lo", "hi", "H_ch", "rbuf")),
     *((n, _FLAGS) for n in ("watch", "wnew", "added")),
@@ -268,7 +268,7 @@ def _layout(cq) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
         "bu_nz": cq._bu_nz[order_b], "x_start": x_start, "dyn_rows": cq._dyn_flat,
         "init_rows": cq.init_rows, "s_ptr": S.indptr, "s_col": S.indices, "s_src": s_src,
         "t_len": t_len, "p_len": p_len, **_groups(cq, p_len), "path_rows": cq.path_rows,
-        "sel": cq._sel, "u_rows": pr.u_index.ravel(), "nbr": cq._neighbours.ravel(),
+        "sel": cq._sel, "u_rows": pr.u_index.ravel(),
     }  # fmt: skip
     ints = {k: np.ascontiguousarray(v, dtype=np.intc) for k, v in ints.items()}
     named = (("lbg", pr.lbg), ("lo_const", cq._lo_const), ("hi_const", cq._hi_const))

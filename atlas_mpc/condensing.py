@@ -24,10 +24,8 @@ costs a few iterations.
 
 Of the 672 rows only a few dozen bind at a time, so only the rows that can matter enter
 the dense QP (its cost is the rows' products with ``U⁻¹``): the rows active or added at
-the last solve, the same constraints one stage before and after them (a binding
-constraint moves along the horizon as the plan shifts: on the f16 roll this halves the
-steps that need a second solve, 153 → 62 of 1001, for 3 more rows at the median), and
-the rows the unconstrained step violates. The step is then checked
+the last solve, or, where there are none (a cold start, a reset), the rows the
+unconstrained step violates. The step is then checked
 against every row (``C ΔU``, one matrix–vector product); violated rows join and the QP
 is solved again from the multipliers it has, until none is violated. This is exact: a
 QP's optimum on a subset of its rows that meets all the rows is optimal for all of
@@ -244,33 +242,6 @@ class CondensedQp:
         self._lo_const = np.concatenate([pr.lbg[path], lbw[sel]])
         self._hi_const = np.concatenate([pr.ubg[path], ubw[sel]])
         self.n_rows = path.size + sel.size
-        self._neighbours = self._stage_neighbours()
-
-    def _stage_neighbours(self) -> np.ndarray:
-        """The same constraint one stage before and after each row (n_rows × 2, −1 where
-        there is none): the rows of a family at a stage in their order of construction,
-        the bounds of the same variable."""
-        pr = self.problem
-        family = np.empty(pr.lbg.size, dtype=np.intp)
-        for f, (_, rows) in enumerate(pr.g_groups.items()):
-            family[rows] = f
-        stage_g = np.asarray(pr.g_stage)
-        keys = [(int(family[r]), int(stage_g[r])) for r in self.path_rows]
-        x_st = {int(i): (k, j) for k, row in enumerate(pr.x_index) for j, i in enumerate(row)}
-        u_st = {int(i): (k, j) for k, row in enumerate(pr.u_index) for j, i in enumerate(row)}
-        for i in self._sel.tolist():  # a bound: (−1 − variable, stage), its own family
-            k, j = x_st[i] if i in x_st else u_st[i]
-            keys.append((-1 - j - (0 if i in x_st else self.nx), k))
-        # a row's place among its family's rows at its stage
-        seen: dict[tuple[int, int], int] = {}
-        place = []
-        for key in keys:
-            place.append(seen.get(key, 0))
-            seen[key] = place[-1] + 1
-        slot = {(f, n, k): row for row, ((f, k), n) in enumerate(zip(keys, place, strict=True))}
-        out = np.array([(slot.get((f, n, k - 1), -1), slot.get((f, n, k + 1), -1))
-                        for (f, k), n in zip(keys, place, strict=True)], dtype=np.intp)  # fmt: skip
-        return out.reshape(self.n_rows, 2)
 
     def _buffers(self) -> None:
         """The warm start, the watched rows and the preallocated arrays of a solve."""
@@ -427,11 +398,10 @@ class CondensedQp:
     def _screened(self, U, x_free, C, lo, hi, blower, bupper, t0, t_cond, time_limit_s):
         """DAQP on the rows that can matter, re-solved with every row the step violates
         until none is (module docstring)."""
-        # rows the unconstrained step violates (v = 0 outside [blower, bupper]), those
-        # watched since the last solve and their neighbours one stage before and after
-        watch = self._watch | (blower > 0.0) | (bupper < 0.0)
-        near = self._neighbours[self._watch].ravel()
-        watch[near[near >= 0]] = True
+        # the rows watched since the last solve (its active rows and those it added),
+        # or, where none is (a cold start, a reset), the rows the unconstrained step
+        # violates (v = 0 outside [blower, bupper])
+        watch = self._watch.copy() if self._watch.any() else (blower > 0.0) | (bupper < 0.0)
         tol = FEASIBILITY_TOL * (1.0 + np.minimum(np.abs(lo), np.abs(hi)))
         t_qp = 0.0
         dual = self._dual

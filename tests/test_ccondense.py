@@ -142,40 +142,6 @@ def test_without_a_compiler_the_numpy_condensing_runs_with_a_warning(tmp_path, m
     assert cq.kernel is None and "turned off" in cq.kernel_reason
 
 
-def test_the_screening_neighbours_are_the_same_constraint_one_stage_apart():
-    """Claim: the rows the screening adds beside each watched row are the same
-    constraint one stage before and after (the same family and place among its rows at
-    that stage, or the bound of the same variable), and the map is symmetric. Checked
-    against the problem's own row families, stages and variable indices."""
-    pr, _, cq, _ = _pair(Config())
-    family = {int(r): name for name, rows in pr.g_groups.items() for r in rows}
-    var = {int(i): ("x", j, k) for k, row in enumerate(pr.x_index) for j, i in enumerate(row)}
-    var |= {int(i): ("u", j, k) for k, row in enumerate(pr.u_index) for j, i in enumerate(row)}
-    n_path = cq.path_rows.size
-
-    def describe(row):
-        """(kind, stage) of a condensed row, kind naming the constraint up to its stage."""
-        if row >= n_path:
-            kind, j, k = var[int(cq._sel[row - n_path])]
-            return (kind, j), k
-        g = int(cq.path_rows[row])
-        k = int(pr.g_stage[g])
-        same = [r for r in cq.path_rows if family[int(r)] == family[g] and pr.g_stage[r] == k]
-        return (family[g], same.index(g)), k
-
-    nb = cq._neighbours
-    assert nb.shape == (cq.n_rows, 2)
-    linked = 0
-    for row in range(cq.n_rows):
-        kind, k = describe(row)
-        for side, d in ((0, -1), (1, 1)):
-            if nb[row, side] >= 0:
-                assert describe(nb[row, side]) == (kind, k + d)
-                assert nb[nb[row, side], 1 - side] == row
-                linked += 1
-    assert linked > cq.n_rows  # most rows have both neighbours
-
-
 def _closed_loop_qps(config, profile):
     """Every QP a closed loop with ``config`` solves (its condensing's arguments, in
     order), and the loop's controller."""

@@ -85,25 +85,24 @@ static void c_row(const cond_t *c, int j, double *p)
 }
 
 /* The bounds shifted by the unconstrained step (blower, bupper), the rows' tolerances,
- * and the first row set: the watched rows, their stage neighbours and the rows the
- * unconstrained step violates, in ascending order into rowsel. Returns their count. */
+ * and the first row set, in ascending order into rowsel: the watched rows (the last
+ * solve's active rows and the rows it added), or, where none is watched (a cold start,
+ * a reset), the rows the unconstrained step violates. Returns their count. */
 static int first_rows(const cond_t *c)
 {
     const int n = c->n_rows;
     const double *shift = c->v; /* C x_free */
+    int watched = 0;
     for (int j = 0; j < n; ++j) {
         c->blo[j] = clamp_big(c->lo[j] + shift[j]);
         c->bup[j] = clamp_big(c->hi[j] + shift[j]);
         const double a = fabs(c->lo[j]), b = fabs(c->hi[j]);
         c->tol[j] = c->feas_tol * (1.0 + (a < b ? a : b));
-        c->wnew[j] = c->watch[j] || c->blo[j] > 0.0 || c->bup[j] < 0.0;
         c->added[j] = 0;
+        watched |= c->watch[j];
     }
     for (int j = 0; j < n; ++j)
-        if (c->watch[j])
-            for (int s = 0; s < 2; ++s)
-                if (c->nbr[2 * j + s] >= 0)
-                    c->wnew[c->nbr[2 * j + s]] = 1;
+        c->wnew[j] = watched ? c->watch[j] : (c->blo[j] > 0.0 || c->bup[j] < 0.0);
     int k = 0;
     for (int j = 0; j < n; ++j)
         if (c->wnew[j])
