@@ -189,6 +189,50 @@ def test_the_compiled_screening_takes_the_python_screenings_steps_bit_for_bit(ca
     assert len(qps) > 20 and max(rounds) >= 2 and min(rounds) <= 1  # every branch ran
 
 
+def test_a_warm_qp_starts_from_exactly_the_rows_the_last_one_watched(cache):
+    """Claim: once rows are watched (the last solve's active rows and the rows it
+    added), the first dense QP takes those rows and no others: a solve of one round
+    has exactly them, and a solve of more rounds has them and the rows its steps
+    violated (its next watch includes them). Where none is watched (a cold start), the
+    first QP takes the rows the unconstrained step violates: fewer than half the rows,
+    and the step of the QP with every row. QP after QP of a skid-limited roll, in the
+    compiled and the Python screening."""
+    cfg = fast_config(8)
+    cfg = dataclasses.replace(cfg, solver=dataclasses.replace(cfg.solver, compile=False))
+    qps, ctrl = _closed_loop_qps(cfg, roll_step_profile(duration=1.5))
+    be, pr = ctrl.solver.backend, ctrl.problem
+    for screens in (True, False):
+        cq = CondensedQp(pr, be._jr_sp, be._a_sp, cfg.solver.regularisation,
+                         cfg.solver.qp_max_iter, compiled=True)  # fmt: skip
+        if not screens:
+            cq.kernel.screen_reason = "the Python path"
+        one, more = 0, 0
+        for args in qps:
+            watched = cq._watch.copy()
+            res = cq.solve(*args)
+            if not (res.success and watched.any()):
+                continue
+            # the next watch: this QP's active rows and the rows it added
+            added = np.count_nonzero(cq._watch & ~watched)
+            if res.rounds == 1:
+                assert res.rows == np.count_nonzero(watched) and added == 0
+                one += 1
+            else:  # the rows after the first round are all new, and all watched next
+                assert res.rows == np.count_nonzero(watched) + added and added > 0
+                more += 1
+            assert np.count_nonzero(cq._watch) <= res.rows
+        assert one > 0 and more > 10, (one, more)  # both branches, on a changing active set
+        cold = CondensedQp(pr, be._jr_sp, be._a_sp, cfg.solver.regularisation,
+                           cfg.solver.qp_max_iter, compiled=True)  # fmt: skip
+        every = CondensedQp(pr, be._jr_sp, be._a_sp, cfg.solver.regularisation,
+                            cfg.solver.qp_max_iter, compiled=True)  # fmt: skip
+        every._watch[:] = True
+        res, ref = cold.solve(*qps[len(qps) // 2]), every.solve(*qps[len(qps) // 2])
+        assert res.success and ref.success and ref.rows == every.n_rows
+        assert 0 < res.rows < every.n_rows / 2  # the violated rows and what they need
+        np.testing.assert_allclose(res.dw, ref.dw, atol=STEP_TOL)
+
+
 def test_the_compiled_screening_stops_at_its_time_limit_and_forgets_its_warm_start(cache):
     """Claim: a solve whose time is up before DAQP runs fails with DAQP's time-limit
     flag, no step and a cleared warm start, on either path; the next solve with time
@@ -225,3 +269,33 @@ def test_with_another_daqp_series_the_screening_runs_in_python(cache, monkeypatc
     for point in _points(pr, be, n=3, seed=3):
         a, b = other.solve(*point), native.solve(*point)
         assert a.success and np.array_equal(a.dw, b.dw)
+
+
+def test_the_qp_replay_solves_what_the_loop_solved(cache, monkeypatch):
+    """Claim: benchmarks/qp_replay.py solves each of a closed loop's QPs from the warm
+    start it had in the loop, so its first pass takes the loop's rows and rounds in
+    every QP (``same_as_loop``), and its figures count the loop's QPs after the
+    start-up solve: on a skid-limited roll whose active set keeps changing. Replayed
+    from one warm start for all, the rows differ (the check can fail)."""
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "qp_replay.py"
+    spec = importlib.util.spec_from_file_location("qp_replay", path)
+    qp_replay = importlib.util.module_from_spec(spec)
+    monkeypatch.setitem(sys.modules, "qp_replay", qp_replay)  # (its dataclass needs it)
+    spec.loader.exec_module(qp_replay)
+    cfg = fast_config(8)
+    cfg = dataclasses.replace(cfg, solver=dataclasses.replace(cfg.solver, compile=False))
+    rec = qp_replay.record(cfg, roll_step_profile(duration=1.5))
+    out = qp_replay.replay(cfg, rec, reps=2)
+    assert out["same_as_loop"]
+    assert rec.start_up >= 1 and out["qps"] == len(rec.calls) - rec.start_up > 20
+    assert out["rounds_max"] >= 2 and out["rows_p99"] > 0
+    assert 0 < out["p50_ms"] <= out["p99_ms"] <= out["max_ms"]
+    cold = dataclasses.replace(rec, calls=rec.calls[rec.start_up :], rows=rec.rows[rec.start_up :],
+                               rounds=rec.rounds[rec.start_up :], start_up=0)  # fmt: skip
+    cold.calls = cold.calls[::2]  # every other QP: the warm starts no longer follow
+    cold.rows, cold.rounds = cold.rows[::2], cold.rounds[::2]
+    assert not qp_replay.replay(cfg, cold, reps=1)["same_as_loop"]
