@@ -11,7 +11,9 @@ start it had in the loop (the multipliers and watched rows kept by the condensin
 keeps each QP's fastest time. The machine's slow phases last seconds and move
 whole-loop percentiles by up to 2× on a shared 2-core VM; passes seconds apart make
 it likely that one of them finds each QP in a quiet phase. Two builds are compared run
-against run by pointing ``PYTHONPATH`` at the other build's checkout.
+against run by pointing ``PYTHONPATH`` at the other build's checkout. Every QP is kept in
+memory, about 73 kB each with its warm start on the default problem (0.26 GB for the
+3501 of the c172p turn).
 
 It prints, per profile, the QPs replayed (after the start-up solve), the replayed
 solve's p50 / p90 / p99 / max [ms], the rows in the last dense QP (p50 / p99) and the

@@ -294,8 +294,7 @@ def test_the_qp_replay_solves_what_the_loop_solved(cache, monkeypatch):
     assert rec.start_up >= 1 and out["qps"] == len(rec.calls) - rec.start_up > 20
     assert out["rounds_max"] >= 2 and out["rows_p99"] > 0
     assert 0 < out["p50_ms"] <= out["p99_ms"] <= out["max_ms"]
-    cold = dataclasses.replace(rec, calls=rec.calls[rec.start_up :], rows=rec.rows[rec.start_up :],
-                               rounds=rec.rounds[rec.start_up :], start_up=0)  # fmt: skip
-    cold.calls = cold.calls[::2]  # every other QP: the warm starts no longer follow
-    cold.rows, cold.rounds = cold.rows[::2], cold.rounds[::2]
+    k = rec.start_up  # every other QP after start-up: the warm starts no longer follow
+    cold = dataclasses.replace(rec, calls=rec.calls[k::2], rows=rec.rows[k::2],
+                               rounds=rec.rounds[k::2], start_up=0)  # fmt: skip
     assert not qp_replay.replay(cfg, cold, reps=1)["same_as_loop"]
