@@ -27,6 +27,7 @@ import re
 import shutil
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
@@ -43,6 +44,14 @@ DASK_RETRIES = 2
 #: How long a scheduler gets to answer [s].
 CONNECT_TIMEOUT_S = 10.0
 
+
+#: Held by every task this module runs, so a process runs one task at a time. A Dask
+#: worker with several threads (an in-process ``LocalCluster``, ``dask worker
+#: --nthreads 4``) would otherwise run tasks side by side in one process, and neither
+#: CasADi's symbolic and DM objects (their reference counts and sparsity caches, see
+#: casadi#1355 and #3518: a segfault in ``ca.jacobian`` under two worker threads) nor
+#: the process's reused MPC solver (``jobs._reused_mpc``) may be used by two threads.
+_TASK_LOCK = threading.Lock()
 
 _ADDRESS = re.compile(r"^(?:tcp|tls)://(?:\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):(?P<port>\d{1,5})$")
 
@@ -103,10 +112,17 @@ def directory_bytes(write: Callable[[Path], Any]) -> tuple[Any, dict[str, bytes]
         shutil.rmtree(tmp, ignore_errors=True)
 
 
+def one_at_a_time(fn: Callable, *args: Any) -> Any:
+    """``fn(*args)`` once no other task of this process runs (:data:`_TASK_LOCK`)."""
+    with _TASK_LOCK:
+        return fn(*args)
+
+
 def _guarded(fn: Callable, task: Any) -> TaskOutput | TaskFailure:
-    """``fn(task)``, or the error it raised as a :class:`TaskFailure`."""
+    """``fn(task)`` (one task at a time, :func:`one_at_a_time`), or the error it raised
+    as a :class:`TaskFailure`."""
     try:
-        return fn(task)
+        return one_at_a_time(fn, task)
     except Exception as exc:  # recorded by the job, never lost
         message = str(exc) or type(exc).__name__
         return TaskFailure(f"{type(exc).__name__}: {message}"[:2000])
@@ -451,7 +467,7 @@ class DaskPool(DaskExecutor):
     """One task at a time on dask.distributed, where :class:`DaskExecutor` places them."""
 
     def submit(self, fn: Callable, *args):
-        return self.client.submit(fn, *args, pure=False, retries=DASK_RETRIES)
+        return self.client.submit(one_at_a_time, fn, *args, pure=False, retries=DASK_RETRIES)
 
     def wait(self, futures):
         from distributed import wait

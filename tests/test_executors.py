@@ -277,3 +277,29 @@ def test_a_rerun_on_changed_code_is_refused_naming_it(tmp_path, monkeypatch):
     monkeypatch.setattr(jobs, "_signature", lambda *a, **k: sig)
     with pytest.raises(AtlasMpcError, match=r"code: '0{16}' → '[0-9a-f]{16}'"):
         batch(profs, out_dir=tmp_path / "b", config=_cfg(), workers=1)
+
+
+def _interval(task):
+    """The (start, end) of a task that holds its worker thread for 0.2 s [s, perf_counter]."""
+    t0 = time.perf_counter()
+    time.sleep(0.2)
+    return t0, time.perf_counter()
+
+
+def test_tasks_in_one_worker_process_run_one_at_a_time():
+    """A Dask worker of two threads in this process (an in-process LocalCluster) runs the
+    batch executor's and tune's tasks one after another, never side by side: CasADi's
+    objects and the process's reused MPC solver are not for two threads (a two-thread
+    tuning sweep crashed in ca.jacobian). Claim: the four tasks' intervals are disjoint."""
+    from distributed import Client, LocalCluster
+
+    from atlas_mpc.executors import DaskExecutor, DaskPool
+
+    with LocalCluster(n_workers=1, threads_per_worker=2, processes=False,
+                      dashboard_address=None) as cluster, Client(cluster) as client:  # fmt: skip
+        batch_runs = [r for _, r in DaskExecutor(client).run(_interval, {"a": 0, "b": 1})]
+        pool = DaskPool(client)
+        tune_runs = [f.result() for f in [pool.submit(_interval, i) for i in range(2)]]
+    for runs in (batch_runs, tune_runs):
+        first, second = sorted(runs)
+        assert first[1] <= second[0], f"tasks overlapped: {runs}"
