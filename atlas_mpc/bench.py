@@ -95,6 +95,71 @@ def run_preset(config: Config, preset: str, profile_path=BENCH_PROFILE, progress
     return run_metrics(result, cfg), result.step_time_ms, setup, prof
 
 
+@dataclass
+class QpRecording:
+    """The condensed QPs of one closed loop, in the order it solved them.
+
+    Attributes
+    ----------
+    calls : list of tuple of ndarray
+        Each :meth:`~atlas_mpc.condensing.CondensedQp.solve`'s arguments: the QP data
+        at its linearisation point (``jr_nz, r, a_nz, g, w``).
+    starts : list of WarmStart
+        The warm start each began from (:meth:`~atlas_mpc.condensing.CondensedQp.restore`
+        puts it back).
+    rows, rounds : list of int
+        The rows of its last dense QP and the dense QPs it took.
+    start_up : int
+        How many of the calls the start-up solve made, before the loop.
+    controller : MpcController
+        The loop's controller (its problem, solver and condensing).
+    """
+
+    calls: list[tuple[np.ndarray, ...]]
+    starts: list
+    rows: list[int]
+    rounds: list[int]
+    start_up: int
+    controller: object
+
+
+def record_qps(config: Config, reference: Profile) -> QpRecording:
+    """Run the MPC of ``config`` in closed loop on ``reference`` (a profile on the
+    control grid; the start-up solve first, as :func:`run_preset` does) and record every
+    condensed QP it solves. ``config.solver`` is the ``rti`` preset on the ``daqp``
+    back-end (the condensed QPs); a ValueError names what it is otherwise."""
+    from atlas_mpc.controllers.mpc import MpcController
+
+    if (config.solver.name, config.solver.qp_solver) != ("rti", "daqp"):
+        raise ValueError("recording condensed QPs needs the rti solver on the daqp back-end "
+                         f"(solver.name = {config.solver.name!r}, "
+                         f"solver.qp_solver = {config.solver.qp_solver!r})")  # fmt: skip
+    ctl = MpcController(config)
+    cq = ctl.solver.backend.condensed
+    rec = QpRecording([], [], [], [], 0, ctl)
+    solve, warm_up = cq.solve, ctl.warm_up
+
+    def recording(jr_nz, r, a_nz, g, w, time_limit_s=0.0):
+        rec.calls.append(tuple(np.array(a, dtype=float) for a in (jr_nz, r, a_nz, g, w)))
+        rec.starts.append(cq.warm_start())
+        res = solve(jr_nz, r, a_nz, g, w, time_limit_s)
+        rec.rows.append(res.rows)
+        rec.rounds.append(res.rounds)
+        return res
+
+    def counting(*args, **kw):
+        res = warm_up(*args, **kw)
+        rec.start_up = len(rec.calls)
+        return res
+
+    cq.solve, ctl.warm_up = recording, counting  # this controller's own, for this run
+    try:
+        simulate(config, reference, ctl, warm_up=True)
+    finally:
+        del cq.solve, ctl.warm_up  # the methods again
+    return rec
+
+
 def bench(
     config: Config | None = None,
     presets: Sequence[str] | None = None,

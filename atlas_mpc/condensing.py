@@ -57,6 +57,23 @@ _DAQP_INF = 1e30
 
 
 @dataclass(frozen=True)
+class WarmStart:
+    """A :class:`CondensedQp`'s warm start, copied out (:meth:`CondensedQp.warm_start`).
+
+    Attributes
+    ----------
+    dual : ndarray
+        Every row's multiplier from the last solve (zero where a row was left out).
+    watch : ndarray of bool
+        The rows the next solve starts from: the last solve's active rows and the rows
+        it added (none after a failure, a reset or a cold start).
+    """
+
+    dual: np.ndarray
+    watch: np.ndarray
+
+
+@dataclass(frozen=True)
 class DenseQpResult:
     """Step ``Δw`` of the multiple-shooting QP, from the dense solve.
 
@@ -272,6 +289,23 @@ class CondensedQp:
         self._dual[:] = 0.0
         self._watch[:] = False
 
+    def warm_start(self) -> WarmStart:
+        """A copy of the warm start the next :meth:`solve` starts from."""
+        return WarmStart(self._dual.copy(), self._watch.copy())
+
+    def restore(self, start: WarmStart) -> None:
+        """Make ``start`` (a :meth:`warm_start` of a condensing of the same problem) the
+        next solve's warm start. Copied in place: the compiled kernel holds the arrays."""
+        n = self.n_rows
+        dual, watch = np.asarray(start.dual), np.asarray(start.watch)
+        if dual.shape != (n,) or watch.shape != (n,) or watch.dtype != np.bool_:
+            got = f"{dual.shape} {dual.dtype}, {watch.shape} {watch.dtype}"
+            raise ValueError(f"a warm start has {n} multipliers and {n} watched flags (got {got})")
+        if not np.isfinite(dual).all():
+            raise ValueError("a warm start's multipliers are finite (got a NaN or an inf)")
+        self._dual[:] = dual
+        self._watch[:] = watch
+
     def solve(
         self,
         jr_nz: np.ndarray,
@@ -283,8 +317,9 @@ class CondensedQp:
     ) -> DenseQpResult:
         """The step of the QP linearised at ``w`` (QP data as nonzeros of ``J_r``, ``A``).
 
-        Only the rows that can matter enter the dense QP: those active or added at the
-        last solve and those the unconstrained step violates. The solution is then
+        Only the rows that can matter enter the dense QP: the watched rows (those
+        active or added at the last solve), or where none is watched (a cold start, a
+        reset) those the unconstrained step violates. The solution is then
         checked against every row; violated rows are added and the QP is solved again
         from the current multipliers, until none is violated. A QP optimal on a subset
         of the rows that meets all of them is optimal for all of them, so the step is

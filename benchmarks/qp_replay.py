@@ -5,15 +5,16 @@ measure of the QP part of the real-time step.
 
 For each profile (default: the eight with the most constrained QPs) it runs the default
 controller (rti, 100 Hz, oracle preview) once, recording the arguments of every
-condensed QP (``CondensedQp.solve``: the QP data at the linearisation point). It then
-solves the QPs again in ``--reps`` passes over the whole sequence, each from the warm
-start it had in the loop (the multipliers and watched rows kept by the condensing), and
-keeps each QP's fastest time. The machine's slow phases last seconds and move
+condensed QP (``CondensedQp.solve``: the QP data at the linearisation point) and the
+warm start it began from (the multipliers and watched rows kept by the condensing:
+``atlas_mpc.bench.record_qps``). It then solves the QPs again in ``--reps`` passes over
+the whole sequence, each from its warm start (``CondensedQp.restore``), and keeps each
+QP's fastest time. The machine's slow phases last seconds and move
 whole-loop percentiles by up to 2× on a shared 2-core VM; passes seconds apart make
 it likely that one of them finds each QP in a quiet phase. Two builds are compared run
-against run by pointing ``PYTHONPATH`` at the other build's checkout. Every QP is kept in
-memory, about 73 kB each with its warm start on the default problem (0.26 GB for the
-3501 of the c172p turn).
+against run by pointing ``PYTHONPATH`` at the other build's checkout (a build that has
+``record_qps``: 2026-12-22 on). Every QP is kept in memory, about 73 kB each with its
+warm start on the default problem (0.26 GB for the 3501 of the c172p turn).
 
 It prints, per profile, the QPs replayed (after the start-up solve), the replayed
 solve's p50 / p90 / p99 / max [ms], the rows in the last dense QP (p50 / p99) and the
@@ -50,65 +51,20 @@ def default_config():
     return dataclasses.replace(base, mpc=dataclasses.replace(base.mpc, preview="oracle"))
 
 
-@dataclasses.dataclass
-class Recording:
-    """The condensed QPs of one closed loop: each call's arguments (the QP data at its
-    linearisation point, ``CondensedQp.solve``), the rows and rounds the loop's solve
-    of it took, and how many of the calls the start-up solve (before the loop) made."""
-
-    calls: list[tuple]
-    rows: list[int]
-    rounds: list[int]
-    start_up: int
-
-
-def record(config, reference) -> Recording:
-    """Run the default controller for ``config`` in closed loop on ``reference`` (a
-    loaded profile) and record its condensed QPs."""
-    from atlas_mpc.controllers.mpc import MpcController
-    from atlas_mpc.simulation import simulate
-
-    ctl = MpcController(config)
-    cq = ctl.solver.backend.condensed
-    rec = Recording([], [], [], 0)
-    solve, warm_up = cq.solve, ctl.warm_up
-
-    def recording(jr_nz, r, a_nz, g, w, time_limit_s=0.0):
-        rec.calls.append(tuple(a.copy() for a in (jr_nz, r, a_nz, g, w)))
-        res = solve(jr_nz, r, a_nz, g, w, time_limit_s)
-        rec.rows.append(res.rows)
-        rec.rounds.append(res.rounds)
-        return res
-
-    def counting(*args, **kw):
-        res = warm_up(*args, **kw)
-        rec.start_up = len(rec.calls)
-        return res
-
-    cq.solve, ctl.warm_up = recording, counting
-    simulate(config, reference, ctl, warm_up=True)
-    return rec
-
-
-def replay(config, rec: Recording, reps: int) -> dict:
-    """Every QP of ``rec`` solved from the warm start it had in the loop (the
-    condensing's multipliers and watched rows, moving on as the loop's did), in ``reps``
-    passes over the whole sequence; each QP's fastest time is kept. The figures leave
-    out the start-up solve's QPs; ``same_as_loop`` says whether the first pass took the
-    loop's rows and rounds in every QP (the replay solved what the loop solved)."""
+def replay(rec, reps: int) -> dict:
+    """Every QP of ``rec`` (:func:`atlas_mpc.bench.record_qps`) solved again by the loop's
+    condensing from the warm start it had in the loop, in ``reps`` passes over the whole
+    sequence; each QP's fastest time is kept. The figures leave out the start-up solve's
+    QPs; ``same_as_loop`` says whether the first pass took the loop's rows and rounds in
+    every QP (the replay solved what the loop solved)."""
     import numpy as np
 
-    from atlas_mpc.controllers.mpc import MpcController
-
-    cq = MpcController(config).solver.backend.condensed
-    starts, rows, rounds = [], [], []
+    cq = rec.controller.solver.backend.condensed
+    rows, rounds = [], []
     best = np.full(len(rec.calls), np.inf)
     for rep in range(reps):
-        for i, args in enumerate(rec.calls):
-            if rep == 0:  # the warm start this QP had (condensing.py keeps it)
-                starts.append((cq._dual.copy(), cq._watch.copy()))
-            else:
-                cq._dual[:], cq._watch[:] = starts[i]
+        for i, (args, start) in enumerate(zip(rec.calls, rec.starts, strict=True)):
+            cq.restore(start)
             t0 = time.perf_counter()
             res = cq.solve(*args)
             best[i] = min(best[i], time.perf_counter() - t0)
@@ -153,12 +109,14 @@ def main(argv: list[str] | None = None) -> int:
     print(f"each QP's fastest of {a.reps} passes\n")
     print("| profile | QPs | p50 [ms] | p90 [ms] | p99 [ms] | max [ms] | rows p50 / p99 | "
           "rounds mean / max | as in the loop |\n" + "|---" * 9 + "|")  # fmt: skip
+    from atlas_mpc.bench import record_qps
     from atlas_mpc.jobs import load_reference
 
     cfg, out = default_config(), []
     for path in paths:
-        rec = record(cfg, load_reference(path, "flu", cfg)[1])
-        row = {"profile": path.stem, **replay(cfg, rec, a.reps)}
+        rec = record_qps(cfg, load_reference(path, "flu", cfg)[1])
+        row = {"profile": path.stem, **replay(rec, a.reps)}
+        del rec  # its QPs (about 73 kB each) before the next profile's
         out.append(row)
         print(f"| {row['profile']} | {row['qps']} | {row['p50_ms']:.3f} | {row['p90_ms']:.3f} "
               f"| {row['p99_ms']:.3f} | {row['max_ms']:.3f} | {row['rows_p50']:.0f} / "

@@ -10,7 +10,8 @@ import pytest
 from helpers import fast_config, roll_step_profile
 
 from atlas_mpc import codegen
-from atlas_mpc.condensing import CondensedQp
+from atlas_mpc.bench import record_qps
+from atlas_mpc.condensing import CondensedQp, WarmStart
 from atlas_mpc.config import Config
 from atlas_mpc.controllers.mpc import MpcController
 from atlas_mpc.ocp import build_problem, rest_state
@@ -142,23 +143,6 @@ def test_without_a_compiler_the_numpy_condensing_runs_with_a_warning(tmp_path, m
     assert cq.kernel is None and "turned off" in cq.kernel_reason
 
 
-def _closed_loop_qps(config, profile):
-    """Every QP a closed loop with ``config`` solves (its condensing's arguments, in
-    order), and the loop's controller."""
-    ctrl = MpcController(config)
-    cq = ctrl.solver.backend.condensed
-    seen = []
-    solve = cq.solve
-
-    def record(*args, **kw):
-        seen.append(tuple(np.array(a) for a in args[:5]))
-        return solve(*args, **kw)
-
-    cq.solve = record
-    simulate(config, profile, ctrl, warm_up=True)
-    return seen, ctrl
-
-
 def test_the_compiled_screening_takes_the_python_screenings_steps_bit_for_bit(cache):
     """Claim: the screened solve in C (condensing, Cholesky, screening rounds, DAQP's C
     entry point) gives the Python path's step, rows, rounds, iterations and next warm
@@ -166,7 +150,8 @@ def test_the_compiled_screening_takes_the_python_screenings_steps_bit_for_bit(ca
     skid-limited roll whose active set keeps changing, warm start carried along."""
     cfg = fast_config(8)  # the loop's own QP data and condensing uncompiled: no build
     cfg = dataclasses.replace(cfg, solver=dataclasses.replace(cfg.solver, compile=False))
-    qps, ctrl = _closed_loop_qps(cfg, roll_step_profile(duration=1.5))
+    rec = record_qps(cfg, roll_step_profile(duration=1.5))
+    qps, ctrl = rec.calls, rec.controller
     be = ctrl.solver.backend
     pr = ctrl.problem
     paths = {}
@@ -199,7 +184,8 @@ def test_a_warm_qp_starts_from_exactly_the_rows_the_last_one_watched(cache):
     compiled and the Python screening."""
     cfg = fast_config(8)
     cfg = dataclasses.replace(cfg, solver=dataclasses.replace(cfg.solver, compile=False))
-    qps, ctrl = _closed_loop_qps(cfg, roll_step_profile(duration=1.5))
+    rec = record_qps(cfg, roll_step_profile(duration=1.5))
+    qps, ctrl = rec.calls, rec.controller
     be, pr = ctrl.solver.backend, ctrl.problem
     for screens in (True, False):
         cq = CondensedQp(pr, be._jr_sp, be._a_sp, cfg.solver.regularisation,
@@ -208,25 +194,26 @@ def test_a_warm_qp_starts_from_exactly_the_rows_the_last_one_watched(cache):
             cq.kernel.screen_reason = "the Python path"
         one, more = 0, 0
         for args in qps:
-            watched = cq._watch.copy()
+            watched = cq.warm_start().watch
             res = cq.solve(*args)
             if not (res.success and watched.any()):
                 continue
             # the next watch: this QP's active rows and the rows it added
-            added = np.count_nonzero(cq._watch & ~watched)
+            nxt = cq.warm_start().watch
+            added = np.count_nonzero(nxt & ~watched)
             if res.rounds == 1:
                 assert res.rows == np.count_nonzero(watched) and added == 0
                 one += 1
             else:  # the rows after the first round are all new, and all watched next
                 assert res.rows == np.count_nonzero(watched) + added and added > 0
                 more += 1
-            assert np.count_nonzero(cq._watch) <= res.rows
+            assert np.count_nonzero(nxt) <= res.rows
         assert one > 0 and more > 10, (one, more)  # both branches, on a changing active set
         cold = CondensedQp(pr, be._jr_sp, be._a_sp, cfg.solver.regularisation,
                            cfg.solver.qp_max_iter, compiled=True)  # fmt: skip
         every = CondensedQp(pr, be._jr_sp, be._a_sp, cfg.solver.regularisation,
                             cfg.solver.qp_max_iter, compiled=True)  # fmt: skip
-        every._watch[:] = True
+        every.restore(WarmStart(np.zeros(every.n_rows), np.ones(every.n_rows, dtype=bool)))
         res, ref = cold.solve(*qps[len(qps) // 2]), every.solve(*qps[len(qps) // 2])
         assert res.success and ref.success and ref.rows == every.n_rows
         assert 0 < res.rows < every.n_rows / 2  # the violated rows and what they need
@@ -272,11 +259,11 @@ def test_with_another_daqp_series_the_screening_runs_in_python(cache, monkeypatc
 
 
 def test_the_qp_replay_solves_what_the_loop_solved(cache, monkeypatch):
-    """Claim: benchmarks/qp_replay.py solves each of a closed loop's QPs from the warm
-    start it had in the loop, so its first pass takes the loop's rows and rounds in
-    every QP (``same_as_loop``), and its figures count the loop's QPs after the
-    start-up solve: on a skid-limited roll whose active set keeps changing. Replayed
-    from one warm start for all, the rows differ (the check can fail)."""
+    """Claim: a closed loop's recorded QPs (atlas_mpc.bench.record_qps), each solved
+    again from its recorded warm start (benchmarks/qp_replay.py), take the loop's rows
+    and rounds in every QP (``same_as_loop``), and the figures count the loop's QPs
+    after the start-up solve: on a skid-limited roll whose active set keeps changing.
+    Replayed from cold starts, the rows differ (the check can fail)."""
     import importlib.util
     import sys
     from pathlib import Path
@@ -284,17 +271,41 @@ def test_the_qp_replay_solves_what_the_loop_solved(cache, monkeypatch):
     path = Path(__file__).resolve().parents[1] / "benchmarks" / "qp_replay.py"
     spec = importlib.util.spec_from_file_location("qp_replay", path)
     qp_replay = importlib.util.module_from_spec(spec)
-    monkeypatch.setitem(sys.modules, "qp_replay", qp_replay)  # (its dataclass needs it)
+    monkeypatch.setitem(sys.modules, "qp_replay", qp_replay)
     spec.loader.exec_module(qp_replay)
     cfg = fast_config(8)
     cfg = dataclasses.replace(cfg, solver=dataclasses.replace(cfg.solver, compile=False))
-    rec = qp_replay.record(cfg, roll_step_profile(duration=1.5))
-    out = qp_replay.replay(cfg, rec, reps=2)
+    rec = record_qps(cfg, roll_step_profile(duration=1.5))
+    assert len(rec.starts) == len(rec.calls) == len(rec.rows) == len(rec.rounds)
+    out = qp_replay.replay(rec, reps=2)
     assert out["same_as_loop"]
     assert rec.start_up >= 1 and out["qps"] == len(rec.calls) - rec.start_up > 20
     assert out["rounds_max"] >= 2 and out["rows_p99"] > 0
     assert 0 < out["p50_ms"] <= out["p99_ms"] <= out["max_ms"]
-    k = rec.start_up  # every other QP after start-up: the warm starts no longer follow
-    cold = dataclasses.replace(rec, calls=rec.calls[k::2], rows=rec.rows[k::2],
-                               rounds=rec.rounds[k::2], start_up=0)  # fmt: skip
-    assert not qp_replay.replay(cfg, cold, reps=1)["same_as_loop"]
+    cold = [WarmStart(np.zeros_like(w.dual), np.zeros_like(w.watch)) for w in rec.starts]
+    assert not qp_replay.replay(dataclasses.replace(rec, starts=cold), reps=1)["same_as_loop"]
+
+
+def test_a_warm_start_is_restored_or_refused_by_name(cache):
+    """Claim: a condensing's warm start put back by ``restore`` gives the step and the
+    next warm start the condensing had from it, bit for bit; one of the wrong size or
+    kind is refused naming what it holds; and QPs are recorded only from the condensed
+    back-end (a ValueError naming the solver otherwise)."""
+    pr, be, _, _ = _pair(fast_config(8))
+    a = CondensedQp(pr, be._jr_sp, be._a_sp, 1e-6, 1000, compiled=True)
+    b = CondensedQp(pr, be._jr_sp, be._a_sp, 1e-6, 1000, compiled=True)
+    p0, p1 = _points(pr, be, n=2, seed=4)
+    assert a.solve(*p0).success
+    b.restore(a.warm_start())
+    ra, rb = a.solve(*p1), b.solve(*p1)
+    assert np.array_equal(ra.dw, rb.dw) and (ra.rows, ra.rounds) == (rb.rows, rb.rounds)
+    wa, wb = a.warm_start(), b.warm_start()
+    assert np.array_equal(wa.dual, wb.dual) and np.array_equal(wa.watch, wb.watch)
+    n = a.n_rows
+    with pytest.raises(ValueError, match=f"{n} multipliers.*got \\({n - 1},\\)"):
+        a.restore(WarmStart(np.zeros(n - 1), np.zeros(n - 1, dtype=bool)))
+    with pytest.raises(ValueError, match=f"got \\({n},\\) float64, \\({n},\\) float64"):
+        a.restore(WarmStart(np.zeros(n), np.zeros(n)))
+    for key, value in (("solver.name", "ipopt"), ("solver.qp_solver", "hpipm")):
+        with pytest.raises(ValueError, match=f"{key} = '{value}'"):
+            record_qps(fast_config(6).replace(key, value), roll_step_profile(duration=0.3))

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from helpers import fast_config, roll_step_profile
 
+from atlas_mpc.condensing import WarmStart
 from atlas_mpc.config import Config, GantryParams, MpcParams, SolverParams
 from atlas_mpc.controllers.mpc import MpcController
 from atlas_mpc.errors import ConfigError
@@ -153,7 +154,8 @@ def test_condensed_qp_step_equals_the_sparse_one_with_active_limits():
     # the row screening left most rows out and changed nothing: every row in DAQP's
     # problem gives the same step
     every_row = RtiSolver(pr, SolverParams(qp_solver="daqp", **tight)).backend.condensed
-    every_row._watch[:] = True
+    n = every_row.n_rows
+    every_row.restore(WarmStart(np.zeros(n), np.ones(n, dtype=bool)))
     step_all = every_row.solve(jr, r, a_nz, g2, w)
     assert step_all.rows == every_row.n_rows and step.rows < every_row.n_rows / 2
     assert step.rounds >= 2  # the check against every row added some: the re-solve ran
