@@ -88,7 +88,11 @@ class Plant:
         """The recorded outputs of a state: the wheel speeds [rad/s] and the specific
         force at the head ``f_B`` [m/s², B] under the transmitted torques ``tau`` [N·m]
         and the centre acceleration [m/s², G]. One compiled function of the model's own
-        (eq 11, eq 18–21, docs/design.md §5), built on first use."""
+        (eq 11, eq 18–21, docs/design.md §5), built on first use (or by :meth:`prepare`)."""
+        ws, f = self._outputs_function()(q, omega_B, tau, accel_centre_G)
+        return ws.copy(), f.copy()
+
+    def _outputs_function(self) -> BufferedFunction:
         if self._outputs is None:
             q_, w_, t_, a_ = (ca.SX.sym(n, k) for n, k in
                               (("q", 4), ("omega_B", 3), ("tau", 3), ("a_G", 3)))  # fmt: skip
@@ -97,8 +101,7 @@ class Plant:
             fn = ca.Function("plant_outputs", [q_, w_, t_, a_],
                              [m.wheel_speeds_from_body_rate(q_, w_), f_B])  # fmt: skip
             self._outputs = BufferedFunction(compiled(fn) if self._compile else fn)
-        ws, f = self._outputs(q, omega_B, tau, accel_centre_G)
-        return ws.copy(), f.copy()
+        return self._outputs
 
     def traction(self, tau_cmd: np.ndarray, accel_centre_G: np.ndarray | None = None) -> Traction:
         """Transmitted torques for a command (motor saturation, then skid), with the
@@ -161,6 +164,16 @@ class Plant:
             if self.gantry.lag_time_constant > 0:
                 dx[PLANT_STATE["a"]] = lag_derivative(X["a"], a_cmd, self.gantry)
         return dx
+
+    def prepare(self, dt: float) -> None:
+        """Build the compiled functions of :meth:`outputs` and of the integrator of
+        periods ``dt`` [s] now, before a loop. Else the first period builds them, 15 ms
+        or more of CasADi work and library loading between the loop's first two
+        controller steps, of which the second then runs at about twice its time (its
+        caches cold)."""
+        self._outputs_function()
+        if self.integrator == "rk4":
+            self._rk4_function(float(dt))
 
     def _rk4_function(self, dt: float) -> BufferedFunction:
         """One period ``dt`` of classical RK4 in equal steps of at most ``rk4_step``:
@@ -455,6 +468,7 @@ def simulate(
     source.reset()
     controller.reset(state)
     offsets = np.asarray(controller.window_offsets, float)
+    plant.prepare(dt)  # before the first period, as the start-up solve is
     if warm_up and hasattr(controller, "warm_up") and profile.t.size:
         t0 = float(profile.t[0])
         source.push(t0, profile.f_ref[0], profile.omega_ref[0])

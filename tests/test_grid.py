@@ -165,6 +165,53 @@ def test_oracle_preview_is_sampled_at_the_node_times():
     np.testing.assert_allclose(w_ref[:, 0], 0.001 * (10 + pr.node_periods))
 
 
+def test_the_first_step_asks_the_start_up_window_again_without_perceiving_it_again(
+    monkeypatch,
+):
+    """Claim: after ``again()`` a known window equal to the last one is answered from the
+    kept perception (its arrays are not made anew) with the same numbers; a different
+    one at that time is perceived from the state at that time (the vestibular model run
+    from it, to round-off); a predicted window is perceived afresh, as a new object does.
+    In closed loop, the start-up solve keeping its perception for the first step takes
+    every step as the first step perceiving afresh did (reset), bit for bit."""
+    cfg = fast_config(6, control_period=0.01, dt=0.04)
+    pr = build_problem(cfg)
+    n = 400
+    t = 0.01 * np.arange(n)
+    u = np.zeros((n, 6))
+    u[:, 2] = 9.80665 + np.sin(t)
+    u[:, 3] = 0.2 * np.cos(3 * t)
+    a, b = OracleSource(t, u), OracleSource(t, u[::-1].copy())
+    ref = PerceivedReference(pr)
+    y0, w0 = ref.window(a.window(t[0], ref.offsets))
+    kept = ref._Y
+    ref.again()
+    y1, w1 = ref.window(a.window(t[0], ref.offsets))
+    assert ref._Y is kept and np.array_equal(y1, y0) and np.array_equal(w1, w0)
+    x_at = ref._x.copy()  # the state at t[0]
+    ref.again()
+    win_b = b.window(t[0], ref.offsets)
+    y2, _ = ref.window(win_b)
+    expected = pr.stage.vestibular.simulate(win_b.u, x0=x_at)[pr.node_periods]
+    np.testing.assert_allclose(y2, expected, rtol=0, atol=COMPOSE_TOL)
+    hold = HoldSource()
+    hold.push(0.0, u[0, :3], u[0, 3:])
+    fresh, again = PerceivedReference(pr), PerceivedReference(pr)
+    again.window(hold.window(0.0, again.offsets))
+    again.again()
+    for r in (fresh, again):
+        r.window(hold.window(0.0, r.offsets))
+    assert again.steady_age == fresh.steady_age and np.array_equal(again._x, fresh._x)
+    # closed loop: the kept perception against the first step perceiving afresh
+    prof = Profile(t=t[:120], f_ref=u[:120, :3], omega_ref=u[:120, 3:], path="wave.csv")
+    cfg = dataclasses.replace(cfg, solver=dataclasses.replace(cfg.solver, compile=False))
+    kept_run = simulate(cfg, prof, MpcController(cfg), warm_up=True)
+    monkeypatch.setattr(PerceivedReference, "again", PerceivedReference.reset)
+    fresh_run = simulate(cfg, prof, MpcController(cfg), warm_up=True)
+    assert np.array_equal(kept_run.tau_cmd, fresh_run.tau_cmd)
+    assert np.array_equal(kept_run.gantry_a_cmd, fresh_run.gantry_a_cmd)
+
+
 def test_closed_loop_at_100_hz_keeps_limits_one_row_per_period():
     """The default grid in closed loop: one command per 0.01 s period, no violation."""
     cfg = dataclasses.replace(Config(), solver=dataclasses.replace(Config().solver, compile=False))

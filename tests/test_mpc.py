@@ -190,6 +190,35 @@ def test_traction_fast_path_equals_the_active_set_law():
     assert 200 < fast < 1800  # both paths were exercised
 
 
+def test_a_prepared_plant_builds_nothing_in_the_loop(monkeypatch):
+    """Claim: ``Plant.prepare(dt)`` (called by simulate before the first period) builds
+    the outputs and the integrator, so the loop's periods build no CasADi function, and
+    a prepared plant's period is an unprepared one's, bit for bit."""
+    import casadi as ca
+
+    cfg = fast_config(6).replace("solver.compile", False)
+    dt = cfg.mpc.control_period
+    fresh, prepared = Plant(cfg), Plant(cfg)
+    prepared.prepare(dt)
+    built = []
+    real = ca.Function
+
+    def counting(*args, **kw):
+        built.append(args[0] if args else "?")
+        return real(*args, **kw)
+
+    monkeypatch.setattr(ca, "Function", counting)
+    x = np.concatenate([[1.0, 0.0, 0.0, 0.0], [0.2, -0.1, 0.3], np.zeros(9)])
+    tau, acc = np.array([30.0, -20.0, 10.0]), np.array([0.5, 0.0, -0.2])
+    got = prepared.step(x, tau, dt, acc), prepared.outputs(x[:4], x[4:7], tau, x[13:16])
+    assert built == []  # nothing built by the prepared plant's period
+    ref = fresh.step(x, tau, dt, acc), fresh.outputs(x[:4], x[4:7], tau, x[13:16])
+    assert len(built) == 2  # the unprepared plant built both in its first period
+    np.testing.assert_array_equal(got[0], ref[0])
+    for a, b in zip(got[1], ref[1], strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
 @pytest.mark.parametrize("head", [0.0, 0.5], ids=["centre", "head-offset"])
 def test_the_plant_records_what_the_model_functions_give(head):
     """Claim: the plant's compiled outputs (wheel speeds, the head's specific force) equal

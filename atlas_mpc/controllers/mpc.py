@@ -87,6 +87,19 @@ class PerceivedReference:
         self._past = np.zeros((self._lag + 1, 6))  # ring of the last lag + 1 first samples
         self._count = 0
         self.steady_age = 0.0  # [s]
+        self._known_last = False  # the last window was a known one
+        self._again = False  # the next window is asked at the last one's time (again())
+
+    def again(self) -> None:
+        """The next window is asked at the last window's time again (the start-up solve's
+        window, asked again by the first step): a known window equal to the last one is
+        not perceived again but answered from what was kept, the same numbers; any other
+        is perceived from the state at that time. A predicted window is perceived
+        afresh (:meth:`reset`: it is cheap, and its steady age starts again)."""
+        if self._known_last:
+            self._again = True
+        else:
+            self.reset()
 
     def _advance(self, u0: np.ndarray) -> None:
         """Move the state to this step and update the steady age with its sample."""
@@ -110,6 +123,7 @@ class PerceivedReference:
         """``(ŷ_ref (N+1, 6), ω_ref (N+1, 3))`` at the nodes for this step's window
         (asked at :attr:`offsets`)."""
         u = win.u
+        self._known_last = win.known
         if win.known:  # the state comes with the window's buffer; no steady age needed
             slots = self._known(u)
             n_end = np.inf if not np.isfinite(win.end) else round((win.end - win.t) / self.dt)
@@ -126,6 +140,12 @@ class PerceivedReference:
         vest = self.vest
         M = u.shape[0]
         X, U, h = self._X, self._U, self._h
+        again, self._again = self._again, False
+        if again and X is not None and X.shape[0] == M:  # the last step's time again
+            order = self._ring[h : h + M]
+            if np.array_equal(U[order], u):
+                return order
+            X = None  # perceived again below, from the state at that time (self._x)
         if X is not None and X.shape[0] == M:
             nxt = (h + 1) % M
             order = self._ring[nxt : nxt + M]  # slots from this step on
@@ -276,13 +296,16 @@ class MpcController:
         """The start-up solve, before the loop: the cold start (up to
         ``solvers.COLD_SQP_ITERATIONS`` SQP iterations, 15–28 ms) at ``state`` with the
         first ``window``. Its solution becomes the first step's warm start, so no step
-        after the loop starts is a cold one. The estimator and the reference's
-        perception stay as :meth:`reset` left them (the first step perceives its window
-        afresh), so the loop computes what it would have, one warm iteration on."""
+        after the loop starts is a cold one. The estimator stays as :meth:`reset` left
+        it, and the reference's perception is kept for the first step, which asks the
+        same window again (:meth:`PerceivedReference.again`: a known window of 252
+        samples is not perceived again inside the first period, 2–3 ms of Python; a
+        predicted one is perceived afresh), so the loop computes what it would have,
+        one warm iteration on, bit for bit."""
         pr = self.problem
         x0, p = self._parameters(state, window)  # after reset: no estimator update
         res = self._solve(p, pr.initial_guess(x0))
-        self.reference.reset()
+        self.reference.again()
         if res.success and _finite(res) and self._plan_of(res) is not None:
             self._w, self._lam_g, self._lam_w = res.w, res.lam_g, res.lam_w
             self._step = self._step_of(res, shifted=False)  # the first step starts from w
