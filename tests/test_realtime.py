@@ -309,3 +309,40 @@ def test_bench_reports_every_preset(monkeypatch):
     text = B.format_bench(out)
     assert "ipopt" in text and "QP solve" in text and "condensing" in text
     assert "estimator" in text and "safety" in text
+
+
+def test_the_realtime_benchmarks_passes_take_the_same_steps(tmp_path, monkeypatch):
+    """Claim: benchmarks/realtime.py with ``--passes 2`` runs a profile twice, finds that
+    both runs took the same steps, and reports each step's fastest time, which is no
+    slower than the first run's at any percentile it prints; two runs whose commands
+    differ are reported as such (the check can fail)."""
+    import importlib.util
+    import json
+    import sys
+    from pathlib import Path
+
+    from atlas_mpc.profilegen.writer import write_profile_csv
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "realtime.py"
+    spec = importlib.util.spec_from_file_location("realtime_bench", path)
+    rt = importlib.util.module_from_spec(spec)
+    monkeypatch.setitem(sys.modules, "realtime_bench", rt)
+    spec.loader.exec_module(rt)
+    roll = roll_step_profile(duration=3.0, rate=0.5)  # the default horizon is 2.51 s
+    prof = write_profile_csv(tmp_path / "roll.csv", roll.t, roll.f_ref, roll.omega_ref,
+                             {"source": "synthetic"})  # fmt: skip
+    out = tmp_path / "rows.json"
+    assert rt.main(["--passes", "2", "--json", str(out), str(prof)]) == 0
+    (r,) = json.loads(out.read_text())
+    assert r["passes"] == r["passes_used"] == 2 and r["same_steps"] and r["steps"] == 301
+    for k in ("p50", "p99", "max"):
+        assert 0 < r[f"fastest_{k}_ms"] <= r[f"{k}_ms"]
+    cfg = rt.config(10.0, "oracle")
+    from atlas_mpc.jobs import load_reference
+
+    grid = load_reference(prof, "flu", cfg)[1]
+    a, built = rt.run_once(cfg, grid)
+    b, _ = rt.run_once(cfg, grid, built)
+    b.tau_cmd[40, 1] += 1e-9  # one command of the second run changed
+    assert rt.row(prof, cfg, [a, a])["same_steps"]
+    assert not rt.row(prof, cfg, [a, b])["same_steps"]
