@@ -299,7 +299,7 @@ class MpcController:
         after the loop starts is a cold one. The estimator stays as :meth:`reset` left
         it, and the reference's perception is kept for the first step, which asks the
         same window again (:meth:`PerceivedReference.again`: a known window of 252
-        samples is not perceived again inside the first period, 2–3 ms of Python; a
+        samples is not perceived again inside the first period, 1.8 ms of Python; a
         predicted one is perceived afresh), so the loop computes what it would have,
         one warm iteration on, bit for bit."""
         pr = self.problem
