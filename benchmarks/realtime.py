@@ -8,7 +8,8 @@ For each profile it runs the default controller (rti, 100 Hz, commands checked b
 safety layer) with ``solver.time_budget_ms`` set, and prints a Markdown table: steps,
 step time p50 / p99 / max after the start-up step [ms], steps over the budget after
 start-up (their solve is not used: the last plan is followed), fallbacks, violations
-and E. Default profiles: every CSV in ``cueing_profiles/``.
+(these three summed over every run of the profile) and E (of the first run). Default
+profiles: every CSV in ``cueing_profiles/``.
 
 With ``--passes R`` (R > 1) every profile is run R times, in R passes over the whole
 list (a profile's runs minutes apart), each on the same problem and a reset solver,
@@ -77,7 +78,7 @@ def row(path: Path, cfg, results: list) -> dict:
     from atlas_mpc.metrics import run_metrics
 
     first = results[0]
-    m = run_metrics(first, cfg)
+    metrics = [run_metrics(r, cfg) for r in results]
     st = first.step_time_ms
     out = {
         "profile": path.stem,
@@ -85,10 +86,11 @@ def row(path: Path, cfg, results: list) -> dict:
         "p50_ms": float(np.percentile(st, 50)),
         "p99_ms": float(np.percentile(st, 99)),
         "max_ms": float(np.max(st)),
+        # over every run: a stall, a fallback or a violation in any of them shows
         "over_budget": int(sum(np.count_nonzero(r.over_budget) for r in results)),
-        "fallbacks": int(m.fallbacks),
-        "violations": int(m.violations),
-        "E": float(m.score.E),
+        "fallbacks": int(sum(m.fallbacks for m in metrics)),
+        "violations": int(sum(m.violations for m in metrics)),
+        "E": float(metrics[0].score.E),
     }
     if len(results) > 1:
         clean = [r for r in results if not np.any(r.over_budget)]

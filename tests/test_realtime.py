@@ -315,7 +315,8 @@ def test_the_realtime_benchmarks_passes_take_the_same_steps(tmp_path, monkeypatc
     """Claim: benchmarks/realtime.py with ``--passes 2`` runs a profile twice, finds that
     both runs took the same steps, and reports each step's fastest time, which is no
     slower than the first run's at any percentile it prints; two runs whose commands
-    differ are reported as such (the check can fail)."""
+    differ are reported as such (the check can fail), and a violation in a later run is
+    counted."""
     import importlib.util
     import json
     import sys
@@ -337,6 +338,7 @@ def test_the_realtime_benchmarks_passes_take_the_same_steps(tmp_path, monkeypatc
     assert r["passes"] == r["passes_used"] == 2 and r["same_steps"] and r["steps"] == 301
     for k in ("p50", "p99", "max"):
         assert 0 < r[f"fastest_{k}_ms"] <= r[f"{k}_ms"]
+    assert r["violations"] == r["fallbacks"] == r["over_budget"] == 0
     cfg = rt.config(10.0, "oracle")
     from atlas_mpc.jobs import load_reference
 
@@ -344,5 +346,7 @@ def test_the_realtime_benchmarks_passes_take_the_same_steps(tmp_path, monkeypatc
     a, built = rt.run_once(cfg, grid)
     b, _ = rt.run_once(cfg, grid, built)
     b.tau_cmd[40, 1] += 1e-9  # one command of the second run changed
+    b.saturated[41, 0] = True  # and one of its wheel-steps saturated: a violation
     assert rt.row(prof, cfg, [a, a])["same_steps"]
-    assert not rt.row(prof, cfg, [a, b])["same_steps"]
+    both = rt.row(prof, cfg, [a, b])
+    assert not both["same_steps"] and both["violations"] == 1  # the second run's counts
