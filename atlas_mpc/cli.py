@@ -162,6 +162,10 @@ def _cmd_live(args: argparse.Namespace) -> int:
     from atlas_mpc.live.run import format_live_summary, run_live
 
     config = load_config(args.config)
+    for key, value in (("live.cpu", args.cpu), ("live.rt_priority", args.rt_priority),
+                       ("live.lock_memory", args.lock_memory or None)):  # fmt: skip
+        if value is not None:
+            config = config.replace(key, value)
     if args.preview is not None:
         config = config.replace("mpc.preview", args.preview)
     elif config.mpc.preview == "oracle":  # the default: live takes the causal hold
@@ -218,6 +222,13 @@ def _live_parsers(sub, previews, controllers) -> None:
                    help="causal preview (default hold)")  # fmt: skip
     p.add_argument("--demo", choices=["jsbsim"],
                    help="also fly JSBSim's F-16 demo (a roll, a pull-up) in real time")  # fmt: skip
+    p.add_argument("--cpu", type=int, metavar="N",
+                   help="run the loop on CPU N alone (live.cpu)")  # fmt: skip
+    p.add_argument("--rt-priority", type=int, metavar="P",
+                   help="run the loop under SCHED_FIFO at priority P, 1-99 "
+                   "(live.rt_priority)")  # fmt: skip
+    p.add_argument("--lock-memory", action="store_true",
+                   help="lock the loop's memory, no page faults (live.lock_memory)")  # fmt: skip
     p.set_defaults(func=_cmd_live)
     p = sub.add_parser("platform", help="the virtual platform: the plant behind the UDP link")
     p.add_argument("--listen", default="127.0.0.1:5140", metavar="HOST:PORT")

@@ -789,6 +789,17 @@ class LiveParams:
     time_budget_ms: float = param(
         6.0, "ms", "the step's budget where solver.time_budget_ms is inf", lo=0.01, hi=10000.0
     )
+    cpu: int = param(
+        -1, "", "the CPU the loop runs on alone during the run (-1: any)", kind="int", lo=-1,
+        hi=4095,
+    )  # fmt: skip
+    rt_priority: int = param(
+        0, "", "the loop's SCHED_FIFO priority during the run (0: the normal scheduler)",
+        kind="int", lo=0, hi=99,
+    )  # fmt: skip
+    lock_memory: bool = param(
+        False, "", "the loop's memory locked during the run (mlockall)", kind="bool"
+    )
     neutral_tilt: float = param(
         0.02, "rad", "neutral: roll and pitch within this", lo=1e-06, hi=100.0
     )

@@ -5,8 +5,14 @@ controller changes nothing in the process; the CLI and the benchmarks call
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
+import ctypes.util
 import functools
 import os
+from collections.abc import Iterator
+
+from atlas_mpc.errors import AtlasMpcError
 
 
 @functools.cache
@@ -46,6 +52,74 @@ def _keep_temporaries_on_the_heap() -> bool:
     mallopt(M_TRIM_THRESHOLD, 256 << 20)
     mallopt(M_TOP_PAD, 64 << 20)
     return True
+
+
+#: glibc's mlockall flags (sys/mman.h): the pages mapped now and those mapped later.
+_MCL_CURRENT, _MCL_FUTURE = 1, 2
+
+
+@contextlib.contextmanager
+def realtime_scheduling(
+    cpu: int = -1, priority: int = 0, lock_memory: bool = False
+) -> Iterator[dict[str, object]]:
+    """The calling thread (the live loop's) on one CPU and under the real-time scheduler,
+    and the process's memory locked, for the ``with`` block; each as it was afterwards.
+
+    - ``cpu`` ≥ 0: the thread runs on that CPU alone (``sched_setaffinity``), away
+      from the simulator and the virtual platform.
+    - ``priority`` 1–99: ``SCHED_FIFO`` at that priority, so no thread of the normal
+      scheduler preempts a step. The loop sleeps between its periods, so it stays far
+      below the kernel's real-time throttling share (95 % of a second by default).
+    - ``lock_memory``: ``mlockall`` of the pages mapped now and later, so no step waits
+      on a page fault or swap.
+
+    The defaults change nothing. Threads and child processes started inside the block
+    inherit the CPU and the scheduler (start them before it). Raises :class:`AtlasMpcError` naming
+    the setting (``live.cpu``, ``live.rt_priority``, ``live.lock_memory``) where this
+    machine refuses it (no such CPU, no permission: ``CAP_SYS_NICE`` or an ``rtprio``
+    limit, ``CAP_IPC_LOCK`` or a ``memlock`` limit), having undone what it had set.
+    Yields what was set.
+    """
+    done: dict[str, object] = {}
+    with contextlib.ExitStack() as undo:
+        if cpu >= 0:
+            before = os.sched_getaffinity(0)
+            try:
+                os.sched_setaffinity(0, {cpu})
+            except OSError as exc:
+                have = ", ".join(map(str, sorted(before)))
+                raise AtlasMpcError(f"live.cpu = {cpu}: not a CPU this process may use "
+                                    f"(it may use {have}): {exc.strerror}") from None  # fmt: skip
+            undo.callback(os.sched_setaffinity, 0, before)
+            done["cpu"] = cpu
+        if priority > 0:
+            policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+            except OSError as exc:
+                raise AtlasMpcError(f"live.rt_priority = {priority}: SCHED_FIFO refused "
+                                    f"({exc.strerror}; it needs CAP_SYS_NICE or an rtprio "
+                                    "limit of at least that priority)") from None  # fmt: skip
+            undo.callback(os.sched_setscheduler, 0, policy, param)
+            done["rt_priority"] = priority
+        if lock_memory:
+            libc = _libc()
+            if libc is None or libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) != 0:
+                err = os.strerror(ctypes.get_errno()) if libc is not None else "no libc"
+                raise AtlasMpcError(f"live.lock_memory: mlockall refused ({err}; it needs "
+                                    "CAP_IPC_LOCK or a memlock limit above the "
+                                    "process's size)")  # fmt: skip
+            undo.callback(libc.munlockall)
+            done["lock_memory"] = True
+        yield done
+
+
+def _libc():
+    """The C library with errno kept (ctypes), or None off glibc/musl."""
+    try:
+        return ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+    except OSError:
+        return None
 
 
 #: An interrupt the CLI's signal handler raised, kept in case a library swallowed it

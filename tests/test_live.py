@@ -191,6 +191,45 @@ def test_live_refuses_the_oracle_and_bad_addresses():
         run_live(cfg.replace("mpc.preview", "hold"), "atlas:127.0.0.1:x", duration=1.0)
 
 
+def _may_schedule_realtime() -> bool:
+    """Whether this process may use SCHED_FIFO (root, CAP_SYS_NICE or an rtprio limit)."""
+    import resource
+
+    soft, _ = resource.getrlimit(resource.RLIMIT_RTPRIO)
+    return os.geteuid() == 0 or soft >= 10
+
+
+def test_realtime_scheduling_holds_for_the_block_and_is_undone():
+    """Claim: inside ``realtime_scheduling`` the calling thread runs on the CPU asked
+    and (where permitted) under SCHED_FIFO at the priority asked, with the process's
+    memory locked (VmLck > 0); afterwards each is as before. A CPU the process may not
+    use is refused naming live.cpu, leaving nothing changed, and the defaults change
+    nothing."""
+    from atlas_mpc.process import realtime_scheduling
+
+    def state():
+        lck = next(ln for ln in open("/proc/self/status") if ln.startswith("VmLck:"))
+        return (os.sched_getaffinity(0), os.sched_getscheduler(0),
+                os.sched_getparam(0).sched_priority, int(lck.split()[1]))  # fmt: skip
+
+    before = state()
+    cpu = max(before[0])
+    with realtime_scheduling() as done:
+        assert done == {} and state() == before
+    fifo = _may_schedule_realtime()
+    with realtime_scheduling(cpu, 10 if fifo else 0, lock_memory=fifo) as done:
+        inside = state()
+    assert inside[0] == {cpu} and done["cpu"] == cpu
+    if fifo:
+        assert inside[1:3] == (os.SCHED_FIFO, 10) and inside[3] > 0
+        assert done == {"cpu": cpu, "rt_priority": 10, "lock_memory": True}
+    assert state() == before
+    with pytest.raises(AtlasMpcError, match=r"live\.cpu = 4095: not a CPU this process may use"):
+        with realtime_scheduling(4095, 10):
+            pass  # pragma: no cover - refused on entry
+    assert state() == before
+
+
 # whole runs -----------------------------------------------------------------------
 def _live_run(tmp_path, prof, seconds, *, faults=None, restart_at=None, rate=50.0, **kw):
     """A live run against the virtual platform, fed ``prof`` at ``rate`` by a sender
@@ -223,10 +262,19 @@ def test_a_live_run_computes_what_cue_computes_on_its_reference(tmp_path):
     """A car lane change streamed at 50 Hz over UDP, cued live at 50 Hz on the virtual
     platform: every command up to the return to neutral equals, to 1e-9, what `cue`
     computes on the run's own reference.csv with the same preview and plant; no limit
-    is exceeded and the run ends at neutral."""
+    is exceeded and the run ends at neutral. The loop ran on one CPU (and, where
+    permitted, under SCHED_FIFO with its memory locked), as its events say, and the
+    thread is as before afterwards."""
     from atlas_mpc.jobs import cue
 
-    run, cfg, _ = _live_run(tmp_path, lane_change(3.0), 3.0)
+    cpu, fifo = max(os.sched_getaffinity(0)), _may_schedule_realtime()
+    before = os.sched_getaffinity(0), os.sched_getscheduler(0)
+    cfg = live_test_config().replace("live.cpu", cpu, "live.rt_priority", 20 if fifo else 0,
+                                     "live.lock_memory", fifo)  # fmt: skip
+    run, cfg, _ = _live_run(tmp_path, lane_change(3.0), 3.0, config=cfg)
+    assert (os.sched_getaffinity(0), os.sched_getscheduler(0)) == before
+    told = f"real-time scheduling: cpu {cpu}" + (", rt_priority 20, lock_memory True" * fifo)
+    assert [0.0, told] in run.log.events
     assert run.metrics.violations == 0 and run.log.stop_reason == "neutral"
     files = read_run(tmp_path / "run")
     assert set(files.run["live"]) >= {"input_stream", "latency_ms", "dropped", "events"}

@@ -22,6 +22,7 @@ from atlas_mpc.errors import AtlasMpcError
 from atlas_mpc.live.link import PlatformLink, UdpEndpoint, VehicleInput, parse_address
 from atlas_mpc.live.loop import NEUTRAL, LiveLog, LiveLoop
 from atlas_mpc.metrics import RunMetrics, run_metrics
+from atlas_mpc.process import realtime_scheduling
 from atlas_mpc.reference import SOURCES, source_for
 from atlas_mpc.simulation import SimulationResult
 
@@ -131,6 +132,10 @@ def run_live(
     ``demo="jsbsim"`` also starts JSBSim flying the demo manoeuvre
     (:mod:`atlas_mpc.live.demo`) in real time, streaming to the input's port;
     ``on_listen(address)`` is called once the input listens (port 0 picks a free one).
+    ``config.live``'s ``cpu``, ``rt_priority`` and ``lock_memory`` put the loop on one
+    CPU, under ``SCHED_FIFO`` and with its memory locked for the run
+    (:func:`atlas_mpc.process.realtime_scheduling`; the child processes keep the normal
+    scheduler and every CPU).
     """
     from atlas_mpc.jobs import make_controller
     from atlas_mpc.runs import check_run_dir
@@ -168,8 +173,13 @@ def run_live(
         vehicle = VehicleInput(vehicle_ep, kind, cfg.live.restart_after, STREAM_PROPERTIES)
         link = PlatformLink(platform_ep, peer)
         loop = LiveLoop(cfg, ctrl, source_for(cfg), vehicle, link, stop=stop)
-        try:
-            result = loop.run(duration)
+        lv = cfg.live
+        try:  # the children above keep the normal scheduler and every CPU
+            with realtime_scheduling(lv.cpu, lv.rt_priority, lv.lock_memory) as done:
+                if done:  # what the run had, in its events (run.json)
+                    loop.log.event(0.0, "real-time scheduling: " +
+                                   ", ".join(f"{k} {v}" for k, v in done.items()))  # fmt: skip
+                result = loop.run(duration)
         except TimeoutError:
             raise AtlasMpcError(f"the platform at {peer[0]}:{peer[1]} did not answer") from None
     dropped = {
