@@ -260,8 +260,9 @@ def _live_run(tmp_path, prof, seconds, *, faults=None, restart_at=None, rate=50.
 
 def test_a_live_run_computes_what_cue_computes_on_its_reference(tmp_path):
     """A car lane change streamed at 50 Hz over UDP, cued live at 50 Hz on the virtual
-    platform: every command up to the return to neutral equals, to 1e-9, what `cue`
-    computes on the run's own reference.csv with the same preview and plant; no limit
+    platform: every command up to the return to neutral (or a platform state that came
+    late: a loaded machine) equals, to 1e-9, what `cue` computes on the run's own
+    reference.csv with the same preview and plant; no limit
     is exceeded and the run ends at neutral. The loop ran on one CPU (and, where
     permitted, under SCHED_FIFO with its memory locked), as its events say, and the
     thread is as before afterwards."""
@@ -279,7 +280,9 @@ def test_a_live_run_computes_what_cue_computes_on_its_reference(tmp_path):
     files = read_run(tmp_path / "run")
     assert set(files.run["live"]) >= {"input_stream", "latency_ms", "dropped", "events"}
     handover = next(t for t, what in run.log.events if what == "return to neutral")
-    n = round(handover / cfg.mpc.control_period)
+    # up to the hand-over, or to the first platform state that came late (the loop then
+    # goes on with the one before, as it must, and cue's plant does not: a loaded machine)
+    n = min([round(handover / cfg.mpc.control_period), *run.log.late_periods])
     again = cue(tmp_path / "run" / "reference.csv", config=cfg, sanity=False)
     live_cmd = np.hstack([run.result.tau_cmd, run.result.gantry_a_cmd])[:n]
     cue_cmd = np.hstack([again.result.tau_cmd, again.result.gantry_a_cmd])[:n]

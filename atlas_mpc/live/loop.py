@@ -78,6 +78,8 @@ class LiveLog:
     period_ms: list = field(default_factory=list)  # the period's start → its command sent
     missed_periods: int = 0
     late_platform_states: int = 0
+    #: the periods whose platform state came late (the loop went on with the one before)
+    late_periods: list = field(default_factory=list)
     events: list = field(default_factory=list)  # [t, what]
     neutral_times: list = field(default_factory=list)  # [t_stale, seconds to neutral]
     stop_reason: str = ""
@@ -217,6 +219,7 @@ class LiveLoop:
         lv = self.config.live
         if k > 0 and not self.platform.wait_for(k, now + lv.platform_wait):
             self.log.late_platform_states += 1
+            self.log.late_periods.append(k)
         if self.platform.latest is not None:
             st = _state(self.platform.latest)
         lost = time.monotonic() - self.platform.t_latest > lv.platform_timeout

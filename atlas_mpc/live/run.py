@@ -216,6 +216,7 @@ def _write(out_dir, result, cfg, metrics, log: LiveLog, dropped, input_spec, for
         },
         "missed_periods": log.missed_periods,
         "late_platform_states": log.late_platform_states,
+        "late_periods": log.late_periods,
         "dropped": dropped,
         "events": log.events,
         "neutral_after_outage": log.neutral_times,
