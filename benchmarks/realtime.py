@@ -22,6 +22,13 @@ shared 2-core VM, where even a fixed piece of work has a p99 twice its median) l
 out. The first pass's columns are the plain single-run figures. A run with a step over
 budget (a stall of the machine: its solve not used, so the loop went another way) is
 counted in "over budget" and left out of the fastest figures.
+
+With ``--paced`` each step starts on the next tick of the control period (the loop
+sleeps in between, as live mode does) instead of right after the last one. On the
+development VM the same steps then take about three times as long (f16 roll with the
+hold preview: p50 2.1–2.3 against 0.67 ms): a step run once a period finds the
+machine's caches and clocks as the idle time left them. Benchmark a platform's control
+computer paced.
 """
 
 from __future__ import annotations
@@ -49,9 +56,10 @@ def config(budget_ms: float, preview: str):
     )
 
 
-def run_once(cfg, grid, built=None):
+def run_once(cfg, grid, built=None, paced: bool = False):
     """One closed loop on ``grid`` (the start-up solve before it, as live mode does it:
-    every step counts), on ``built`` (problem, solver) when given (the solver reset)."""
+    every step counts), on ``built`` (problem, solver) when given (the solver reset);
+    ``paced``: each step starts on the next tick of the control period, as in live mode."""
     from atlas_mpc.controllers.mpc import MpcController
     from atlas_mpc.simulation import simulate
 
@@ -60,7 +68,24 @@ def run_once(cfg, grid, built=None):
     else:
         built[1].reset()
         ctl = MpcController(cfg, problem=built[0], solver=built[1])
-    return simulate(cfg, grid, ctl, warm_up=True), (ctl.problem, ctl.solver)
+    pace = _pacer(cfg.mpc.control_period) if paced else None
+    return simulate(cfg, grid, ctl, progress=pace, warm_up=True), (ctl.problem, ctl.solver)
+
+
+def _pacer(dt: float):
+    """A progress callback that waits for the next tick of ``dt`` [s] (sleeping to
+    within 0.2 ms of it, then spinning, as the live loop does)."""
+    import time
+
+    tick = [time.monotonic()]
+
+    def pace(done: int, total: int) -> None:
+        tick[0] += dt
+        while (left := tick[0] - time.monotonic()) > 0:
+            if left > 0.0004:
+                time.sleep(left - 0.0002)
+
+    return pace
 
 
 def _commands(result):
@@ -127,6 +152,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--budget-ms", type=float, default=10.0)
     ap.add_argument("--preview", default="oracle", choices=["oracle", "hold", "decay"])
     ap.add_argument("--passes", type=int, default=1, help="runs of every profile (see above)")
+    ap.add_argument("--paced", action="store_true",
+                    help="each step on the next control-period tick, as in live mode")  # fmt: skip
     ap.add_argument("--json", help="also write the rows to this file")
     a = ap.parse_args(argv)
     if a.passes < 1:
@@ -137,13 +164,15 @@ def main(argv: list[str] | None = None) -> int:
     if a.passes > 1:
         head += " fastest p50 | fastest p99 | fastest max | runs used |"
     head += " over budget | fallbacks | violations | E |"
-    print(f"budget {a.budget_ms:g} ms, preview {a.preview}, {a.passes} pass(es)\n\n{head}\n"
+    paced = ", paced at the control period" if a.paced else ""
+    print(f"budget {a.budget_ms:g} ms, preview {a.preview}, {a.passes} pass(es){paced}\n\n"
+          f"{head}\n"
           + "|---" * head.count(" |") + "|")  # fmt: skip
     results: dict[Path, list] = {p: [] for p in paths}
     built, rows = None, []
     for k in range(a.passes):
         for p in paths:
-            res, built = run_once(cfg, load_reference(p, "flu", cfg)[1], built)
+            res, built = run_once(cfg, load_reference(p, "flu", cfg)[1], built, a.paced)
             results[p].append(res)
             if k == a.passes - 1:
                 rows.append(row(p, cfg, results.pop(p)))
