@@ -316,10 +316,12 @@ def test_the_realtime_benchmarks_passes_take_the_same_steps(tmp_path, monkeypatc
     both runs took the same steps, and reports each step's fastest time, which is no
     slower than the first run's at any percentile it prints; two runs whose commands
     differ are reported as such (the check can fail), and a violation in a later run is
-    counted."""
+    counted. Paced at the control period (``--paced``), a run lasts at least its steps'
+    periods and takes the same steps."""
     import importlib.util
     import json
     import sys
+    import time
     from pathlib import Path
 
     from atlas_mpc.profilegen.writer import write_profile_csv
@@ -345,6 +347,10 @@ def test_the_realtime_benchmarks_passes_take_the_same_steps(tmp_path, monkeypatc
     grid = load_reference(prof, "flu", cfg)[1]
     a, built = rt.run_once(cfg, grid)
     b, _ = rt.run_once(cfg, grid, built)
+    t0 = time.monotonic()
+    paced, _ = rt.run_once(cfg, grid, built, paced=True)  # each step on its own tick
+    assert time.monotonic() - t0 >= (paced.t.size - 1) * cfg.mpc.control_period
+    assert rt.row(prof, cfg, [a, paced])["same_steps"]  # paced, the same steps
     b.tau_cmd[40, 1] += 1e-9  # one command of the second run changed
     b.saturated[41, 0] = True  # and one of its wheel-steps saturated: a violation
     assert rt.row(prof, cfg, [a, a])["same_steps"]
