@@ -311,6 +311,7 @@ def test_bench_reports_every_preset(monkeypatch):
     assert "estimator" in text and "safety" in text
 
 
+@pytest.mark.slow  # three runs of the default problem, uncompiled, and a paced one: 16 s
 def test_the_realtime_benchmarks_passes_take_the_same_steps(tmp_path, monkeypatch):
     """Claim: benchmarks/realtime.py with ``--passes 2`` runs a profile twice, finds that
     both runs took the same steps, and reports each step's fastest time, which is no
