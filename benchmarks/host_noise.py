@@ -1,6 +1,6 @@
 """The machine's own timing noise: one fixed piece of work, timed back to back.
 
-    python benchmarks/host_noise.py [--seconds 60]
+    python benchmarks/host_noise.py [--seconds 60] [--every MS [--spin]]
 
 The work is of the real-time step's kind and size (three Cholesky factorisations of a
 96×96 matrix with their solves and a 400×96 Gram product, about 0.33 ms on the 2-core
@@ -9,8 +9,15 @@ It prints the median, p99 and max of its times [ms], and the median of each of
 ``--seconds`` equal slices of the run (about one second each), which shows the slow
 phases: on the development VM, idle, in two 60 s runs the p99 was 2.1 and 2.3 times
 the median, the one-second medians reached 1.8 and 2.3 times the others, and one run of
-the work took 189 ms. Pin it as the benchmarks are pinned
-(``taskset -c 1``) to compare with them.
+the work took 189 ms.
+
+With ``--every MS`` the work runs once every MS milliseconds, as a control loop runs its
+step, waiting in between by sleeping (or, with ``--spin``, by spinning). On the
+development VM, idle, it then took 2.1–2.8 times its back-to-back time: 20 s runs of
+each, every 7 ms, p50 0.99 ms sleeping and 1.00 ms spinning, against 0.35 and 0.47 ms
+back to back before and after them.
+
+Pin it as the benchmarks are pinned (``taskset -c 1``) to compare with them.
 """
 
 from __future__ import annotations
@@ -38,15 +45,25 @@ def main(argv: list[str] | None = None) -> int:
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=60.0, help="how long to run [s]")
+    ap.add_argument("--every", type=float, metavar="MS", help="run the work once every MS ms")
+    ap.add_argument("--spin", action="store_true", help="with --every: spin, not sleep")
     a = ap.parse_args(argv)
     if not 1.0 <= a.seconds <= 3600.0:
         ap.error(f"--seconds must be between 1 and 3600, not {a.seconds:g}")
+    if a.every is not None and not 0.1 <= a.every <= 1000.0:
+        ap.error(f"--every must be between 0.1 and 1000 ms, not {a.every:g}")
     rng = np.random.default_rng(0)
     A = rng.standard_normal((400, 96))
     H, b = A.T @ A + np.eye(96), rng.standard_normal(96)
     times = []
     end = time.perf_counter() + a.seconds
+    tick = time.perf_counter()
     while time.perf_counter() < end:
+        if a.every is not None:  # the next tick, as a control loop waits for it
+            tick += a.every / 1e3
+            while (left := tick - time.perf_counter()) > 0:
+                if not a.spin:
+                    time.sleep(left)
         t0 = time.perf_counter()
         fixed_work(H, A, b)
         times.append(time.perf_counter() - t0)
