@@ -39,13 +39,8 @@ def realtime_process_settings() -> dict[str, object]:
 
 
 def _keep_temporaries_on_the_heap() -> bool:
-    import ctypes
-    import ctypes.util
-
-    try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
-        mallopt = libc.mallopt
-    except (OSError, AttributeError):
+    mallopt = _libc_function("mallopt")
+    if mallopt is None:
         return False
     M_TRIM_THRESHOLD, M_TOP_PAD, M_MMAP_THRESHOLD = -1, -2, -3  # glibc's malloc.h
     mallopt(M_MMAP_THRESHOLD, 64 << 20)
@@ -103,22 +98,24 @@ def realtime_scheduling(
             undo.callback(os.sched_setscheduler, 0, policy, param)
             done["rt_priority"] = priority
         if lock_memory:
-            libc = _libc()
-            if libc is None or libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) != 0:
-                err = os.strerror(ctypes.get_errno()) if libc is not None else "no libc"
+            lock, unlock = _libc_function("mlockall"), _libc_function("munlockall")
+            if lock is None or unlock is None or lock(_MCL_CURRENT | _MCL_FUTURE) != 0:
+                err = os.strerror(ctypes.get_errno()) if lock is not None else "no mlockall"
                 raise AtlasMpcError(f"live.lock_memory: mlockall refused ({err}; it needs "
                                     "CAP_IPC_LOCK or a memlock limit above the "
                                     "process's size)")  # fmt: skip
-            undo.callback(libc.munlockall)
+            undo.callback(unlock)
             done["lock_memory"] = True
         yield done
 
 
-def _libc():
-    """The C library with errno kept (ctypes), or None off glibc/musl."""
+def _libc_function(name: str):
+    """The C library's function ``name`` (ctypes, errno kept), or None where there is no
+    such library or function (off glibc and musl)."""
     try:
-        return ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
-    except OSError:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        return getattr(libc, name)
+    except (OSError, AttributeError):
         return None
 
 
