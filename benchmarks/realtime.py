@@ -73,17 +73,17 @@ def run_once(cfg, grid, built=None, paced: bool = False):
 
 
 def _pacer(dt: float):
-    """A progress callback that waits for the next tick of ``dt`` [s] (sleeping to
-    within 0.2 ms of it, then spinning, as the live loop does)."""
+    """A progress callback that waits for the next tick of ``dt`` [s] with the live
+    loop's own wait (``atlas_mpc.live.loop.sleep_until``)."""
     import time
+
+    from atlas_mpc.live.loop import sleep_until
 
     tick = [time.monotonic()]
 
     def pace(done: int, total: int) -> None:
         tick[0] += dt
-        while (left := tick[0] - time.monotonic()) > 0:
-            if left > 0.0004:
-                time.sleep(left - 0.0002)
+        sleep_until(tick[0])
 
     return pace
 

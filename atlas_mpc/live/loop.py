@@ -77,13 +77,17 @@ class LiveLog:
     latency_ms: list = field(default_factory=list)  # newest sample's receipt → command
     period_ms: list = field(default_factory=list)  # the period's start → its command sent
     missed_periods: int = 0
-    late_platform_states: int = 0
     #: the periods whose platform state came late (the loop went on with the one before)
     late_periods: list = field(default_factory=list)
     events: list = field(default_factory=list)  # [t, what]
     neutral_times: list = field(default_factory=list)  # [t_stale, seconds to neutral]
     stop_reason: str = ""
     neutral_weight: list = field(default_factory=list)
+
+    @property
+    def late_platform_states(self) -> int:
+        """How many platform states came late."""
+        return len(self.late_periods)
 
     def event(self, t: float, what: str) -> None:
         self.events.append([round(t, 6), what])
@@ -218,7 +222,6 @@ class LiveLoop:
         """The platform's state answering command ``k``, and its watchdog."""
         lv = self.config.live
         if k > 0 and not self.platform.wait_for(k, now + lv.platform_wait):
-            self.log.late_platform_states += 1
             self.log.late_periods.append(k)
         if self.platform.latest is not None:
             st = _state(self.platform.latest)
@@ -274,7 +277,7 @@ class LiveLoop:
         t0 = tick = time.monotonic()
         k = 0
         while True:
-            _sleep_until(tick)
+            sleep_until(tick)
             now = time.monotonic()
             late = int((now - tick) // dt)
             if late > 0:  # whole periods missed: skip them, count them
@@ -306,7 +309,7 @@ def _state(m) -> PlatformState:
     return PlatformState(q=m.q, omega_B=m.omega_B, p_G=m.p_G, v_G=m.v_G, a_G=m.a_G)
 
 
-def _sleep_until(deadline: float) -> None:
+def sleep_until(deadline: float) -> None:
     """Sleep to within 0.2 ms of the monotonic ``deadline``, then spin."""
     while True:
         left = deadline - time.monotonic()
